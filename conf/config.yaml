@@ -1,0 +1,31 @@
+# selfdev_torch: the root config. Every group mirrors a part of the architecture (DESIGN.md §5).
+defaults:
+  - _self_
+  - env: sinusoidal_light           # the world: the paper's simulated light (section 3.1)
+  - motivation: all                 # variables, reward functions and weights α (section 2.3)
+  - actuation: grid                 # generate / anticipate / evaluate / select (section 2.5)
+  - predictor: prototype            # Πm, Πs and Πmotiv (section 2.4); `predictor.k=5` sets all three
+  - predictor@predictors.m: null    # a device set alone overrides `predictor` for it:
+  - predictor@predictors.s: null    #   predictor@predictors.s=elman predictors.s.hidden=24
+  - predictor@predictors.motiv: null
+  - experiment: null                # a preset reproducing figures of the paper (last: it wins)
+  - override hydra/job_logging: none  # the app logs to TensorBoard; no log file
+  - override hydra/hydra_logging: none
+
+name: default        # names the run folder: outputs/<name>/<date_time>
+steps: 1000          # time steps t of the run
+agents: 1            # independent agents A; agent i is seeded with seed + i (DESIGN.md §3)
+seed: 0              # seed of agent 0
+device: cpu          # cpu, cuda or cuda:<index>
+
+log:
+  flush_every: 100   # steps between NaN checks / TensorBoard flushes (no host sync in between)
+
+hydra:
+  run:
+    dir: outputs/${name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${name}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false

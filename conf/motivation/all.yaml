@@ -1,0 +1,13 @@
+# The paper's robot weighting (section 4): every alpha = k = 1, head stability 0.
+# The windows and scales below are shared by every motivation preset.
+_target_: selfdev_torch.motivation.Motivation
+familiarity_window: 100     # T of eq 5: transitions remembered for F, steps
+familiarity_bins: 4         # bins per normalised variable when a transition is discretised
+stability_window: 10        # T of eq 6: steps averaged for <s_i>_T
+stability_scale: 1.0        # deviation (fraction of the variable's range) where sigma reaches 0
+error_scale: 1.0            # Pi_s error where P reaches 0
+reward:
+  _target_: selfdev_torch.reward.Reward
+  #       P    F    s_idpan s_idtilt s_hpan s_htilt
+  alpha: [1.0, 1.0, 1.0,    1.0,     0.0,   0.0]
+  functions: [inc, inc, max, max, max, max]   # eqs 10 and 9, as in the paper

@@ -1,0 +1,3 @@
+"""selfdev_torch: Kaplan & Oudeyer's self-developing device, for populations of agents, in PyTorch."""
+
+__version__ = "0.1.0"

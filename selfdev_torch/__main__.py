@@ -1,0 +1,3 @@
+from selfdev_torch.cli import main
+
+main()

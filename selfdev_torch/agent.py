@@ -1,0 +1,125 @@
+"""The self-developing device: prediction, motivation and actuation coupled (paper Figure 1)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+from selfdev_torch.actuation import Actuation, Devices
+from selfdev_torch.motivation import Motivation
+from selfdev_torch.predictors.base import Predictor
+from selfdev_torch.rng import AgentRNG
+from selfdev_torch.types import DIM_M, DIM_MOTIV, DIM_S, DIM_SM, ConfigError, Tensor
+
+PredictorFactory = Callable[..., Predictor]
+
+
+class Agent:
+    """``A`` independent agents, each with its own Πm, Πs, Πmotiv, windows and random stream.
+
+    One time step (DESIGN.md §2) is :meth:`act` then, once the environment has answered,
+    :meth:`observe`. Internally everything is normalised to ``[0, 1]`` by the environment's
+    ``motor_ranges`` and ``sensory_ranges``; :meth:`act` returns the command in the
+    environment's units.
+
+    Args:
+        predictors: factories for Πm, Πs, Πmotiv, called with
+            ``(agents, in_dim, out_dim, rng, device)``.
+        motivation: the :class:`Motivation` (it holds the reward).
+        actuation: the :class:`Actuation`.
+        motor_ranges: ``(2, 2)`` and sensory_ranges ``(4, 2)`` of the environment.
+        rng: the agents' random streams; each part takes a named child stream.
+    """
+
+    def __init__(
+        self,
+        predictors: Devices,
+        motivation: Motivation,
+        actuation: Actuation,
+        motor_ranges: Tensor,
+        sensory_ranges: Tensor,
+        rng: AgentRNG,
+    ) -> None:
+        self.agents, self.device = rng.agents, rng.device
+        outputs = Devices(m=DIM_M, s=DIM_S, motiv=DIM_MOTIV)
+        self.predictors = Devices(
+            *(
+                _build(factory, name, self.agents, dim, rng.child(f"predictor_{name}"))
+                for name, factory, dim in zip(Devices._fields, predictors, outputs, strict=True)
+            )
+        )
+        self.motivation, self.actuation = motivation, actuation
+        ranges = torch.cat([motor_ranges, sensory_ranges]).to(self.device)  # (6, 2)
+        self.low, self.span = ranges[:, 0], ranges[:, 1] - ranges[:, 0]
+        self.rng = rng.child("actuation")
+
+    def normalise(self, sm: Tensor) -> Tensor:
+        """``SM`` (or its first columns, ``M``) in environment units → ``[0, 1]``."""
+        d = sm.shape[-1]
+        return (sm - self.low[:d]) / self.span[:d]
+
+    def normalise_sensory(self, s: Tensor) -> Tensor:
+        return (s - self.low[DIM_M:]) / self.span[DIM_M:]
+
+    def reset(self, sensory: Tensor) -> Tensor:
+        """Start from ``S(0) (A, 4)``; returns ``Motiv(0) (A, 6)``."""
+        self.s = self.normalise_sensory(sensory)
+        self.motiv = self.motivation.reset(self.agents, self.s)
+        self.states = Devices(*(p.initial_state(self.agents) for p in self.predictors))
+        self.sm_previous: Tensor | None = None
+        return self.motiv
+
+    def act(self) -> tuple[Tensor, Tensor, Tensor]:
+        """Chooses ``M(t)``; returns it in environment units ``(A, 2)``, its expected reward
+        ``R (A,)`` and Πm's error on it ``(A,)`` (1 at ``t = 0``, before any prediction).
+
+        Πm learns ``SM(t−1) → M(t)`` (eq 12) as soon as ``M(t)`` is known; its recurrent state
+        is first advanced over ``SM(t−1)`` so that every rollout starts from the state after
+        ``SM(t−1)``, as those of Πs and Πmotiv do.
+        """
+        states = self.states
+        if self.sm_previous is not None:
+            _, advanced = self.predictors.m.predict(self.sm_previous[:, None], states.m)
+            states = states._replace(m=_squeeze(advanced))
+        command, expected = self.actuation.act(
+            self.s, self.motiv, self.predictors, states, self.motivation.reward, self.rng
+        )
+        if self.sm_previous is None:
+            error_m = torch.ones(self.agents, device=self.device)
+        else:
+            error_m, state_m = self.predictors.m.learn(self.sm_previous, command, self.states.m)
+            self.states = self.states._replace(m=state_m)
+        self.sm = torch.cat([command, self.s], dim=-1)
+        return self.low[:DIM_M] + command * self.span[:DIM_M], expected, error_m
+
+    def observe(self, sensory: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Takes ``S(t+1) (A, 4)``; returns ``Motiv(t+1)`` and the errors of Πs and Πmotiv.
+
+        Πs learns ``SM(t) → S(t+1)`` (eq 13) and its error before the update is the ε of
+        eq 4; the motivation then computes ``Motiv(t+1)`` and Πmotiv learns ``SM(t) →
+        Motiv(t+1)`` (eq 14).
+        """
+        s_next = self.normalise_sensory(sensory)
+        error_s, state_s = self.predictors.s.learn(self.sm, s_next, self.states.s)
+        motiv = self.motivation.update(self.sm, s_next, error_s)
+        error_motiv, state_motiv = self.predictors.motiv.learn(self.sm, motiv, self.states.motiv)
+        self.states = self.states._replace(s=state_s, motiv=state_motiv)
+        self.s, self.motiv, self.sm_previous = s_next, motiv, self.sm
+        return motiv, error_s, error_motiv
+
+
+def _build(factory: PredictorFactory, name: str, agents: int, out_dim: int, rng: AgentRNG):
+    try:
+        return factory(agents, DIM_SM, out_dim, rng, rng.device)
+    except ConfigError as error:
+        raise error.under(name) from None
+
+
+def _squeeze(state):
+    """A per-candidate state of one candidate ``(A, 1, ...)`` → per-agent ``(A, ...)``."""
+    if state is None:
+        return None
+    if isinstance(state, tuple):
+        return tuple(_squeeze(s) for s in state)
+    return state[:, 0]

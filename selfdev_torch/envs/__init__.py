@@ -1,0 +1,6 @@
+"""Environments: the world the head looks at (DESIGN.md §4)."""
+
+from selfdev_torch.envs.base import Environment
+from selfdev_torch.envs.sinusoidal_light import SinusoidalLight
+
+__all__ = ["Environment", "SinusoidalLight"]

@@ -1,0 +1,46 @@
+"""The environment contract (DESIGN.md §4)."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import torch
+
+from selfdev_torch.rng import AgentRNG
+from selfdev_torch.types import Tensor
+
+
+class Environment(ABC):
+    """A batch of ``A`` independent environments, one per agent.
+
+    A subclass declares
+
+    - ``sensory_ranges (4, 2)``: ``[min, max]`` of ``i_dpan, i_dtilt, h_pan, h_tilt``; the agent
+      normalises ``S`` by them and motivations are computed on the normalised values;
+    - ``motor_ranges (2, 2)``: ``[min, max]`` of ``m_dpan, m_dtilt``, used to normalise ``M`` and
+      to generate candidate commands;
+
+    and implements ``reset``, ``step``, ``state_dict`` and ``load_state_dict``. Positions and
+    commands are in the environment's own units (degrees here).
+    """
+
+    sensory_ranges: Tensor  # (4, 2)
+    motor_ranges: Tensor  # (2, 2)
+
+    @abstractmethod
+    def reset(self, agents: int, rng: AgentRNG, device: torch.device) -> Tensor:
+        """Start ``agents`` environments; returns ``S(0)`` of shape ``(A, 4)``."""
+
+    @abstractmethod
+    def step(self, command: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
+        """Apply ``M(t) (A, 2)``; returns ``S(t+1) (A, 4)`` and ground truth for logging.
+
+        The ground truth holds at least ``light_pan`` and ``light_tilt`` ``(A,)``: the true light
+        position (or, in a scene, the world position of the brightest point perceived).
+        """
+
+    @abstractmethod
+    def state_dict(self) -> dict[str, Tensor]: ...
+
+    @abstractmethod
+    def load_state_dict(self, state: dict[str, Tensor]) -> None: ...

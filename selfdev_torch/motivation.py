@@ -1,0 +1,130 @@
+"""The motivation process: the six variables of eq 7 (paper section 2.3, eqs 4–7).
+
+All inputs are normalised by the environment's declared ranges to ``[0, 1]`` (the agent does
+this), so every variable lies in ``[0, 1]``.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from selfdev_torch import checks
+from selfdev_torch.reward import Reward
+from selfdev_torch.types import DIM_MOTIV, DIM_S, DIM_SM, ConfigError, Tensor
+
+
+def predictability(error: Tensor, scale: float = 1.0) -> Tensor:
+    """Eq 4: ``P(t) = 1 − ε(SM(t−1), S(t))``; ``error (A,)`` → ``(A,)``.
+
+    ``ε`` is Πs's mean absolute error on the normalised ``S``, divided by ``scale`` (the error
+    at which ``P`` reaches 0; 1 is the plain equation) and clipped to ``[0, 1]``.
+    """
+    return 1.0 - torch.clamp(error / scale, 0.0, 1.0)
+
+
+def familiarity(window: Tensor, key: Tensor) -> Tensor:
+    """Eq 5: ``F(t) = f_T(SM(t−1), S(t))``; ``window (A, T)`` int, ``key (A,)`` int → ``(A,)``.
+
+    The frequency of the current discretised transition ``key`` among the last ``T``
+    transitions held in ``window`` (the current one included; empty slots hold −1), i.e. its
+    count divided by ``T``.
+    """
+    return (window == key[:, None]).sum(-1).to(torch.get_default_dtype()) / window.shape[-1]
+
+
+def stability(value: Tensor, mean: Tensor, scale: float = 1.0) -> Tensor:
+    """Eq 6: ``σ_i(t) = 1 − sqrt((s_i − ⟨s_i⟩_T)²)``; ``value``, ``mean`` ``(A, 4)`` → ``(A, 4)``.
+
+    The deviation is divided by ``scale`` (the deviation, as a fraction of the variable's range,
+    at which σ reaches 0; 1 is the plain equation) and clipped to ``[0, 1]``.
+    """
+    return 1.0 - torch.clamp(torch.sqrt((value - mean) ** 2) / scale, 0.0, 1.0)
+
+
+def transition_key(sm_previous: Tensor, sensory: Tensor, bins: int) -> Tensor:
+    """Index of the discretised transition ``(SM(t−1), S(t))``; ``(A, 6)``, ``(A, 4)`` → ``(A,)``.
+
+    Each normalised variable falls into one of ``bins`` equal bins of ``[0, 1]``; the ten bin
+    indices are the digits of the key in base ``bins``.
+    """
+    values = torch.cat([sm_previous, sensory], dim=-1)
+    digits = torch.clamp((values * bins).long(), 0, bins - 1)  # (A, 10)
+    powers = bins ** torch.arange(values.shape[-1], device=values.device, dtype=torch.int64)
+    return (digits * powers).sum(-1)
+
+
+class Motivation:
+    """Computes ``Motiv(t) = (P, F, σ_idpan, σ_idtilt, σ_hpan, σ_htilt)`` step by step.
+
+    Holds, per agent, the sliding window of the last ``familiarity_window`` transition keys (for
+    F) and of the last ``stability_window`` sensory vectors (for the means ⟨s_i⟩_T of σ, taken
+    over the values before the current one), and the reward that evaluates the variables.
+
+    Args:
+        reward: the :class:`Reward` (weights α and reward function of each variable).
+        familiarity_window: T of eq 5, in steps.
+        familiarity_bins: bins per normalised variable when discretising a transition.
+        stability_window: T of eq 6, in steps.
+        stability_scale: deviation (fraction of the range) at which σ reaches 0 (1: eq 6 as is).
+        error_scale: Πs error at which P reaches 0 (1: eq 4 as is).
+    """
+
+    def __init__(
+        self,
+        reward: Reward,
+        familiarity_window: int = 100,
+        familiarity_bins: int = 5,
+        stability_window: int = 10,
+        stability_scale: float = 1.0,
+        error_scale: float = 1.0,
+    ) -> None:
+        self.reward = reward
+        self.familiarity_window = checks.integer("familiarity_window", familiarity_window, 1)
+        self.familiarity_bins = checks.integer("familiarity_bins", familiarity_bins, 1)
+        if self.familiarity_bins ** (DIM_SM + DIM_S) >= 2**62:
+            raise ConfigError("familiarity_bins", f"must be at most 73, got {familiarity_bins}")
+        self.stability_window = checks.integer("stability_window", stability_window, 1)
+        self.stability_scale = checks.number("stability_scale", stability_scale, 0.0, open_low=True)
+        self.error_scale = checks.number("error_scale", error_scale, 0.0, open_low=True)
+
+    def reset(self, agents: int, sensory: Tensor) -> Tensor:
+        """Empty windows; returns ``Motiv(0) (A, 6)``: P = 0, F = 0, σ = 1 (nothing seen yet)."""
+        device = sensory.device
+        self._keys = torch.full((agents, self.familiarity_window), -1, dtype=torch.int64, device=device)
+        self._history = sensory[:, None, :].repeat(1, self.stability_window, 1)  # (A, T, 4)
+        self._filled = 1  # S(0) is the only value seen
+        self._cursor = 1 % self.stability_window
+        self._key_cursor = 0
+        self.reward.to(device)
+        motiv = torch.ones(agents, DIM_MOTIV, device=device)
+        motiv[:, :2] = 0.0
+        return motiv
+
+    def update(self, sm_previous: Tensor, sensory: Tensor, error_s: Tensor) -> Tensor:
+        """``Motiv(t)`` from ``SM(t−1) (A, 6)``, ``S(t) (A, 4)`` and Πs's error ``(A,)``."""
+        p = predictability(error_s, self.error_scale)
+        key = transition_key(sm_previous, sensory, self.familiarity_bins)
+        self._keys[:, self._key_cursor] = key
+        self._key_cursor = (self._key_cursor + 1) % self.familiarity_window
+        f = familiarity(self._keys, key)
+        filled = min(self._filled, self.stability_window)
+        mean = self._history[:, :filled].mean(1)
+        sigma = stability(sensory, mean, self.stability_scale)
+        self._history[:, self._cursor] = sensory
+        self._cursor = (self._cursor + 1) % self.stability_window
+        self._filled += 1
+        return torch.cat([p[:, None], f[:, None], sigma], dim=-1)
+
+    def state_dict(self) -> dict:
+        return {
+            "keys": self._keys.clone(),
+            "history": self._history.clone(),
+            "filled": self._filled,
+            "cursor": self._cursor,
+            "key_cursor": self._key_cursor,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self._keys, self._history = state["keys"].clone(), state["history"].clone()
+        self._filled, self._cursor = state["filled"], state["cursor"]
+        self._key_cursor = state["key_cursor"]

@@ -1,0 +1,99 @@
+"""The paper's prototype-based prediction system (section 2.4)."""
+
+from __future__ import annotations
+
+import torch
+
+from selfdev_torch import checks
+from selfdev_torch.predictors.base import Predictor, mean_abs_error
+from selfdev_torch.rng import AgentRNG
+from selfdev_torch.types import State, Tensor
+
+
+class Prototype(Predictor):
+    """A bounded set of ``(SM, target)`` prototypes; predicts by combining the k nearest.
+
+    Section 2.4: "a set of vectors associating a static sensory-motor context SM(t−1) with the
+    predicted vector ... New prototypes are regularly learned in order to cover most of the
+    sensory-motor space. The prediction is made by combining the results of the k closest
+    prototypes." The paper gives no more detail; our choices:
+
+    - every ``every`` steps the pair just seen becomes a new prototype. While the memory has
+      room it is added; once ``capacity`` prototypes are stored it replaces the stored prototype
+      nearest to it, so the memory stays spread over the visited space while recent experience
+      overwrites the old experience it contradicts (the devices must track a moving target);
+    - between insertions the nearest prototype's target moves toward the observed one by
+      ``rate``;
+    - the prediction is the inverse-distance-weighted mean of the targets of the ``k`` nearest
+      prototypes (Euclidean distance in the normalised input space); before any prototype is
+      stored every prediction is 0.5, so all candidates tie.
+
+    Stateless: the state is ``None``.
+    """
+
+    def __init__(
+        self,
+        agents: int,
+        in_dim: int,
+        out_dim: int,
+        rng: AgentRNG,
+        device: torch.device,
+        capacity: int = 500,
+        k: int = 3,
+        every: int = 1,
+        rate: float = 0.5,
+    ) -> None:
+        super().__init__(agents, in_dim, out_dim, rng, device)
+        self.capacity = checks.integer("capacity", capacity, 1)
+        self.k = checks.integer("k", k, 1)
+        self.every = checks.integer("every", every, 1)
+        self.rate = checks.number("rate", rate, 0.0, 1.0)
+        self.inputs = torch.zeros(agents, self.capacity, in_dim, device=self.device)
+        self.targets = torch.full((agents, self.capacity, out_dim), 0.5, device=self.device)
+        self.count = 0  # prototypes stored: the same for every agent (one insertion per step)
+        self.steps = 0
+
+    def _nearest(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Distances and indices of the k nearest prototypes; ``x (A, N, D)`` → ``(A, N, k)``."""
+        distance = torch.cdist(x, self.inputs[:, : self.count])  # (A, N, count)
+        return torch.topk(distance, min(self.k, self.count), dim=-1, largest=False)
+
+    def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
+        if self.count == 0:
+            return torch.full((*x.shape[:2], self.out_dim), 0.5, device=x.device), state
+        distance, index = self._nearest(x)
+        weight = 1.0 / (distance + 1e-6)
+        weight = weight / weight.sum(-1, keepdim=True)  # (A, N, k)
+        agent = torch.arange(x.shape[0], device=x.device)[:, None, None]
+        neighbours = self.targets[agent, index]  # (A, N, k, D_out)
+        return (weight[..., None] * neighbours).sum(-2), state
+
+    def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
+        prediction, _ = self.predict(x[:, None], state)
+        error = mean_abs_error(prediction[:, 0], target)
+        agent = torch.arange(x.shape[0], device=x.device)
+        if self.steps % self.every == 0:
+            if self.count < self.capacity:
+                slot = torch.full_like(agent, self.count)
+                self.count += 1
+            else:
+                slot = self._nearest(x[:, None])[1][:, 0, 0]
+            self.inputs[agent, slot] = x
+            self.targets[agent, slot] = target
+        elif self.count > 0:
+            slot = self._nearest(x[:, None])[1][:, 0, 0]
+            self.targets[agent, slot] += self.rate * (target - self.targets[agent, slot])
+        self.steps += 1
+        return error, state
+
+    def state_dict(self) -> dict:
+        return {
+            "inputs": self.inputs.clone(),
+            "targets": self.targets.clone(),
+            "count": self.count,
+            "steps": self.steps,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.inputs, self.targets = state["inputs"].clone(), state["targets"].clone()
+        self.count, self.steps = state["count"], state["steps"]

@@ -1,0 +1,162 @@
+"""The runner: builds an agent and an environment from a config and runs them (DESIGN.md §2, §6)."""
+
+from __future__ import annotations
+
+import inspect
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+import torch
+from hydra.errors import InstantiationException
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from selfdev_torch import checks
+from selfdev_torch.actuation import Devices
+from selfdev_torch.agent import Agent
+from selfdev_torch.envs.base import Environment
+from selfdev_torch.outputs import Recorder, save_json, save_trajectory, summarise
+from selfdev_torch.rng import AgentRNG
+from selfdev_torch.types import MOTIVATION, MOTOR, SENSORY, ConfigError
+
+
+def resolve_device(value: Any) -> torch.device:
+    """``device``: ``cpu``, ``cuda`` or ``cuda:<index>`` of an available GPU."""
+    allowed = "cpu, cuda, cuda:<index>"
+    try:
+        device = torch.device(value)
+    except (RuntimeError, TypeError):
+        raise ConfigError("device", f"must be one of {allowed}; got {value!r}") from None
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ConfigError("device", f"{value!r} asked for, but CUDA is not available here; use cpu")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ConfigError("device", f"{value!r}: only {torch.cuda.device_count()} GPU(s) here")
+    elif device.type != "cpu":
+        raise ConfigError("device", f"must be one of {allowed}; got {value!r}")
+    return device
+
+
+def instantiate(node: Any, key: str, **kwargs: Any) -> Any:
+    """``hydra.utils.instantiate`` whose errors become a :class:`ConfigError` under ``key``."""
+    if not isinstance(node, DictConfig) or "_target_" not in node:
+        raise ConfigError(key, f"must be a config node with a _target_, got {node!r}")
+    try:
+        return hydra.utils.instantiate(node, **kwargs)
+    except InstantiationException as error:
+        raise _config_error(error.__cause__, key, node) from None
+
+
+def _config_error(cause: BaseException | None, key: str, node: DictConfig) -> ConfigError:
+    if isinstance(cause, ConfigError):
+        return cause.under(key)
+    if isinstance(cause, TypeError) and "argument" in str(cause):
+        target = hydra.utils.get_class(node._target_)
+        allowed = [n for n in inspect.signature(target).parameters if n not in _FILLED]
+        return ConfigError(key, f"{cause}; allowed keys: {', '.join(allowed)}")
+    return ConfigError(key, f"cannot build {node.get('_target_')}: {cause}")
+
+
+_FILLED = ("self", "agents", "in_dim", "out_dim", "rng", "device")  # filled in by the agent
+
+
+def build(cfg: DictConfig) -> tuple[Agent, Environment, torch.device]:
+    """The environment and agent of a config; every wrong value raises :class:`ConfigError`."""
+    checks.integer("steps", cfg.get("steps"), 1)
+    agents = checks.integer("agents", cfg.get("agents"), 1)
+    seed = checks.integer("seed", cfg.get("seed"), 0)
+    checks.integer("log.flush_every", OmegaConf.select(cfg, "log.flush_every"), 1)
+    device = resolve_device(cfg.get("device"))
+    env = instantiate(cfg.env, "env")
+    reward = instantiate(cfg.motivation.get("reward"), "motivation.reward")
+    motivation = instantiate(cfg.motivation, "motivation", reward=reward)
+    actuation = instantiate(cfg.actuation, "actuation")
+    factories = Devices(*(_predictor_factory(cfg, name) for name in Devices._fields))
+    rng = AgentRNG.for_population(seed, agents, device)
+    try:
+        agent = Agent(factories, motivation, actuation, env.motor_ranges, env.sensory_ranges, rng)
+    except ConfigError as error:  # key "<device>.<argument>": name it as the user set it
+        device_name, _, argument = error.key.partition(".")
+        own = OmegaConf.select(cfg, f"predictors.{device_name}") is not None
+        prefix = f"predictors.{device_name}" if own else "predictor"
+        raise ConfigError(f"{prefix}.{argument}", error.message) from None
+    return agent, env, device
+
+
+def _predictor_factory(cfg: DictConfig, device: str) -> Any:
+    """The device's own ``predictors.<device>`` if set alone, else the shared ``predictor``."""
+    own = OmegaConf.select(cfg, f"predictors.{device}")
+    if own is not None:
+        return instantiate(own, f"predictors.{device}")
+    return instantiate(cfg.predictor, "predictor")
+
+
+def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
+    """Runs ``cfg.steps`` steps; writes ``trajectory.npz``, ``metrics.json`` and ``tb/``.
+
+    Returns the metrics. Raises :class:`ConfigError` before writing anything if the config is
+    wrong, and :class:`NonFiniteError` (writing neither trajectory nor metrics) on NaN/inf.
+    """
+    agent, env, device = build(cfg)
+    out_dir = Path(out_dir)
+    from torch.utils.tensorboard import SummaryWriter  # slow import: only once the config is good
+
+    writer = SummaryWriter(str(out_dir / "tb"))
+    writer.add_text("config", _as_markdown(OmegaConf.to_yaml(cfg, resolve=True)), 0)
+    steps = cfg.steps
+    recorder = Recorder(agent.agents, steps, device, cfg.log.flush_every, writer)
+    start = time.perf_counter()
+    try:
+        _loop(agent, env, recorder, steps, cfg.seed)
+        recorder.flush()
+    finally:
+        writer.close()
+    wall = time.perf_counter() - start
+    trajectory = recorder.trajectory()
+    metrics = {
+        "steps": steps,
+        "agents": agent.agents,
+        "wall_s": wall,
+        "agent_steps_per_s": agent.agents * steps / wall,
+        "final": summarise(trajectory),
+    }
+    save_trajectory(out_dir / "trajectory.npz", trajectory)
+    save_json(out_dir / "metrics.json", metrics)
+    return metrics
+
+
+def _loop(agent: Agent, env: Environment, recorder: Recorder, steps: int, seed: int) -> None:
+    rng = AgentRNG.for_population(seed, agent.agents, agent.device).child("environment")
+    sensory = env.reset(agent.agents, rng, agent.device)
+    light = {"light_pan": env.light()[:, 0], "light_tilt": env.light()[:, 1]}
+    motiv = agent.reset(sensory)
+    error_s = error_motiv = torch.ones(agent.agents, device=agent.device)  # nothing predicted yet
+    bar = tqdm(total=steps, unit="step", disable=None, dynamic_ncols=True, mininterval=0.5)
+    start, last_shown = time.perf_counter(), 0.0
+    for t in range(steps):
+        command, expected, error_m = agent.act()
+        row = dict(zip(MOTOR, command.unbind(-1), strict=True))
+        row.update(zip(SENSORY, sensory.unbind(-1), strict=True))
+        row.update(light)
+        row.update(_motiv_row(motiv))
+        row.update(reward=expected, error_m=error_m, error_s=error_s, error_motiv=error_motiv)
+        recorder.record(row)
+        sensory, light = env.step(command)
+        motiv, error_s, error_motiv = agent.observe(sensory)
+        bar.update(1)
+        now = time.perf_counter()
+        if not bar.disable and now - last_shown > 0.5:
+            bar.set_postfix_str(f"{agent.agents * (t + 1) / (now - start):,.0f} agent-steps/s")
+            last_shown = now
+    bar.close()
+
+
+def _motiv_row(motiv: torch.Tensor) -> dict[str, torch.Tensor]:
+    return dict(zip(MOTIVATION, motiv.unbind(-1), strict=True))
+
+
+def _as_markdown(text: str) -> str:
+    """YAML as a TensorBoard text block (Markdown: indented lines keep their layout)."""
+    return "\n".join("    " + line for line in text.splitlines())
