@@ -9,8 +9,8 @@ delta: 0.05                  # phase step per time step, radians (eq 18): light 
 pan_limits: [-90.0, 90.0]    # head pan [min, max], degrees (eq 23); wider than the light's path
 tilt_limits: [-45.0, 45.0]   # head tilt [min, max], degrees
 motor_limits:                # relative command range m_dpan, m_dtilt [min, max], degrees/step (eq 2);
-  - [-4.0, 4.0]              #   twice the light's top speed, so the head can catch it
-  - [-4.0, 4.0]
+  - [-3.0, 3.0]              #   above the light's top speed (2 deg/step pan, 1 tilt): the head can catch it
+  - [-3.0, 3.0]
 initial_head: [0.0, 0.0]     # h_pan, h_tilt at t = 0, degrees
 initial_phase: 0.0           # p(0), radians (eq 18)
 random_phase: false          # true: draw p(0) uniformly per agent from its own stream

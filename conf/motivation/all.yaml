@@ -3,7 +3,7 @@
 _target_: selfdev_torch.motivation.Motivation
 familiarity_window: 100     # T of eq 5: transitions remembered for F, steps
 familiarity_bins: 4         # bins per normalised variable when a transition is discretised
-stability_window: 10        # T of eq 6: steps averaged for <s_i>_T
+stability_window: 2          # T of eq 6: steps averaged for <s_i>_T (short: sigma then tells commands apart; 5+ tracks loosely)
 stability_scale: 1.0        # deviation (fraction of the variable's range) where sigma reaches 0
 error_scale: 1.0            # Pi_s error where P reaches 0
 reward:
