@@ -58,7 +58,7 @@ def _group_of(message: str, overrides: list[str]) -> str:
 
 
 def _unknown_key(error: HydraException, overrides: list[str]) -> ConfigError:
-    """"Could not override 'a.b'" → a line naming the key and the keys allowed beside it."""
+    """Turns "Could not override 'a.b'" into a line naming the key and the keys allowed beside it."""
     text = str(error).splitlines()[0]
     key = text.split("'")[1] if text.count("'") >= 2 else ""
     if not key:

@@ -109,7 +109,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     recorder = Recorder(agent.agents, steps, device, cfg.log.flush_every, writer)
     start = time.perf_counter()
     try:
-        _loop(agent, env, recorder, steps, cfg.seed)
+        Simulation(agent, env, cfg.seed).run(steps, recorder)
         recorder.flush()
     finally:
         writer.close()
@@ -127,34 +127,46 @@ def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     return metrics
 
 
-def _loop(agent: Agent, env: Environment, recorder: Recorder, steps: int, seed: int) -> None:
-    rng = AgentRNG.for_population(seed, agent.agents, agent.device).child("environment")
-    sensory = env.reset(agent.agents, rng, agent.device)
-    light = {"light_pan": env.light()[:, 0], "light_tilt": env.light()[:, 1]}
-    motiv = agent.reset(sensory)
-    error_s = error_motiv = torch.ones(agent.agents, device=agent.device)  # nothing predicted yet
-    bar = tqdm(total=steps, unit="step", disable=None, dynamic_ncols=True, mininterval=0.5)
-    start, last_shown = time.perf_counter(), 0.0
-    for t in range(steps):
-        command, expected, error_m = agent.act()
+class Simulation:
+    """The closed loop of one population: agent and environment stepping together (DESIGN.md §2)."""
+
+    def __init__(self, agent: Agent, env: Environment, seed: int) -> None:
+        self.agent, self.env = agent, env
+        self.rng = AgentRNG.for_population(seed, agent.agents, agent.device).child("environment")
+        self.reset()
+
+    def reset(self) -> None:
+        a = self.agent
+        self.sensory = self.env.reset(a.agents, self.rng, a.device)
+        light = self.env.light()
+        self.light = {"light_pan": light[:, 0], "light_tilt": light[:, 1]}
+        self.motiv = a.reset(self.sensory)
+        self.error_s = self.error_motiv = torch.ones(a.agents, device=a.device)  # nothing predicted yet
+
+    def step(self) -> dict[str, torch.Tensor]:
+        """One time step; returns its row of the trajectory (each value ``(A,)``)."""
+        command, expected, error_m = self.agent.act()
         row = dict(zip(MOTOR, command.unbind(-1), strict=True))
-        row.update(zip(SENSORY, sensory.unbind(-1), strict=True))
-        row.update(light)
-        row.update(_motiv_row(motiv))
-        row.update(reward=expected, error_m=error_m, error_s=error_s, error_motiv=error_motiv)
-        recorder.record(row)
-        sensory, light = env.step(command)
-        motiv, error_s, error_motiv = agent.observe(sensory)
-        bar.update(1)
-        now = time.perf_counter()
-        if not bar.disable and now - last_shown > 0.5:
-            bar.set_postfix_str(f"{agent.agents * (t + 1) / (now - start):,.0f} agent-steps/s")
-            last_shown = now
-    bar.close()
+        row.update(zip(SENSORY, self.sensory.unbind(-1), strict=True))
+        row.update(self.light)
+        row.update(zip(MOTIVATION, self.motiv.unbind(-1), strict=True))
+        row.update(reward=expected, error_m=error_m, error_s=self.error_s, error_motiv=self.error_motiv)
+        self.sensory, self.light = self.env.step(command)
+        self.motiv, self.error_s, self.error_motiv = self.agent.observe(self.sensory)
+        return row
 
-
-def _motiv_row(motiv: torch.Tensor) -> dict[str, torch.Tensor]:
-    return dict(zip(MOTIVATION, motiv.unbind(-1), strict=True))
+    def run(self, steps: int, recorder: Recorder, progress: bool = True) -> None:
+        """``steps`` steps into ``recorder``, with a progress bar on a terminal."""
+        bar = tqdm(total=steps, unit="step", disable=None if progress else True, mininterval=0.5)
+        start, shown = time.perf_counter(), 0.0
+        for t in range(steps):
+            recorder.record(self.step())
+            bar.update(1)
+            now = time.perf_counter()
+            if not bar.disable and now - shown > 0.5:
+                bar.set_postfix_str(f"{self.agent.agents * (t + 1) / (now - start):,.0f} agent-steps/s")
+                shown = now
+        bar.close()
 
 
 def _as_markdown(text: str) -> str:

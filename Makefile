@@ -1,0 +1,33 @@
+# The commands the README gives. Every target uses the project's own virtualenv, .venv/.
+VENV := .venv
+PYTHON := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+# the CPU build of torch, pinned and installed first: a plain `pip install torch` pulls a multi-GB CUDA build
+TORCH := torch==2.13.0
+
+.PHONY: install run test lint benchmark clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PYTHON) || python3 -m venv $(VENV)
+	$(PYTHON) -m pip install '$(TORCH)'
+	$(PYTHON) -m pip install -e '.[dev]'
+	touch $(STAMP)
+
+run: install  ## the default experiment; pass overrides with ARGS="predictor=elman seed=1"
+	$(VENV)/bin/selfdev-run $(ARGS)
+
+test: install  ## the fast suite (slow reproduction runs: ARGS="-m slow")
+	$(VENV)/bin/pytest $(ARGS)
+
+lint: install
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+benchmark: install
+	$(PYTHON) scripts/benchmark.py $(ARGS)
+
+clean:  ## caches and build artefacts; keeps .venv and the runs in outputs/ and multirun/
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -exec rm -rf {} +
+	rm -rf .pytest_cache .ruff_cache .mypy_cache build dist *.egg-info

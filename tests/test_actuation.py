@@ -1,0 +1,302 @@
+"""Actuation (paper section 2.5): generation, anticipation/evaluation (eq 15), selection."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torch.testing import assert_close
+
+from selfdev_torch.actuation import Actuation, Devices, GridCandidates, RandomCandidates
+from selfdev_torch.predictors.base import Predictor
+from selfdev_torch.reward import Reward
+from selfdev_torch.rng import AgentRNG
+from selfdev_torch.types import ConfigError
+
+
+def rng_for(agents: int, seed: int = 0) -> AgentRNG:
+    return AgentRNG.for_population(seed, agents).child("actuation")
+
+
+def make(candidates: int, horizon: int = 1, **kwargs) -> Actuation:
+    """An actuation for any N (the default grid generator needs a square N)."""
+    return Actuation(candidates=candidates, horizon=horizon, generator=RandomCandidates, **kwargs)
+
+
+# --------------------------------------------------------------------------------------------
+# generation
+# --------------------------------------------------------------------------------------------
+
+
+def test_grid_of_25_is_5_by_5_over_unit_square():
+    grid = GridCandidates(25)
+    commands = grid.generate(3, rng_for(3))
+    assert commands.shape == (3, 25, 2)
+    assert torch.equal(commands[0], commands[2])
+    axis = [0.0, 0.25, 0.5, 0.75, 1.0]
+    rows = {tuple(round(v, 6) for v in row) for row in commands[0].tolist()}
+    assert rows == {(p, t) for p in axis for t in axis}
+    assert (0.5, 0.5) in rows
+
+
+def test_grid_of_9_and_of_1():
+    rows = {tuple(r) for r in GridCandidates(9).grid.tolist()}
+    assert rows == {(p, t) for p in (0.0, 0.5, 1.0) for t in (0.0, 0.5, 1.0)}
+    assert GridCandidates(1).grid.tolist() == [[0.5, 0.5]]
+
+
+@pytest.mark.parametrize("candidates", [2, 24, 26])
+def test_grid_of_non_square_is_config_error(candidates):
+    with pytest.raises(ConfigError) as info:
+        GridCandidates(candidates)
+    assert info.value.key == "candidates"
+
+
+def test_random_candidates_shape_range_and_per_agent_streams():
+    commands = RandomCandidates(7).generate(3, rng_for(3, seed=4))
+    assert commands.shape == (3, 7, 2)
+    assert bool(((commands >= 0.0) & (commands < 1.0)).all())
+    assert not torch.equal(commands[0], commands[1])
+    alone = RandomCandidates(7).generate(1, rng_for(1, seed=5))
+    assert torch.equal(commands[1:2], alone)
+    # a new draw each step
+    rng = rng_for(1)
+    generator = RandomCandidates(7)
+    assert not torch.equal(generator.generate(1, rng), generator.generate(1, rng))
+
+
+def test_actuation_bad_arguments_are_config_errors():
+    for kwargs, key in (
+        ({"candidates": 9, "horizon": 0}, "horizon"),
+        ({"candidates": 0, "horizon": 1}, "candidates"),
+        ({"candidates": 9, "horizon": 1, "epsilon": 1.5}, "epsilon"),
+    ):
+        with pytest.raises(ConfigError) as info:
+            Actuation(**kwargs)
+        assert info.value.key == key
+
+
+# --------------------------------------------------------------------------------------------
+# selection
+# --------------------------------------------------------------------------------------------
+
+
+def test_select_argmax_without_ties():
+    actuation = make(4, 1)
+    returns = torch.tensor([[0.1, 0.9, 0.3, 0.2], [0.5, 0.4, 0.0, 0.45]])
+    rng = rng_for(2)
+    for _ in range(20):
+        assert actuation.select(returns, rng).tolist() == [1, 0]
+
+
+def test_select_all_equal_breaks_ties_at_random():
+    actuation = make(9, 1)
+    rng = rng_for(64)
+    returns = torch.zeros(64, 9)
+    choice = actuation.select(returns, rng)
+    assert choice.shape == (64,)
+    assert bool(((choice >= 0) & (choice < 9)).all())
+    assert len(set(choice.tolist())) >= 7  # 64 agents over 9 tied candidates
+    over_draws = {actuation.select(returns, rng)[0].item() for _ in range(40)}
+    assert len(over_draws) >= 6  # one agent over 40 draws
+    assert len(set(actuation.select(returns, rng_for(64, seed=1)).tolist())) >= 7
+
+
+def test_select_chooses_only_among_tied_best():
+    actuation = make(5, 1)
+    rng = rng_for(32)
+    returns = torch.tensor([1.0, 3.0, 3.0, 0.0, 3.0]).expand(32, 5)
+    chosen = torch.cat([actuation.select(returns, rng) for _ in range(10)])
+    assert set(chosen.tolist()) == {1, 2, 4}
+
+
+def test_select_tie_tolerance():
+    returns = torch.tensor([1.0, 1.0 - 1e-8, 0.5]).expand(64, 3)
+    chosen = make(3, 1, tie_tolerance=1e-6).select(returns, rng_for(64))
+    assert set(chosen.tolist()) == {0, 1}
+    returns = torch.tensor([1.0, 0.999, 0.5]).expand(64, 3)
+    chosen = make(3, 1, tie_tolerance=0.0).select(returns, rng_for(64))
+    assert set(chosen.tolist()) == {0}
+
+
+def test_select_epsilon_one_is_uniformly_random():
+    returns = torch.tensor([5.0, 0.0, 0.0, 0.0]).expand(200, 4)
+    chosen = make(4, 1, epsilon=1.0).select(returns, rng_for(200))
+    counts = torch.bincount(chosen, minlength=4)
+    assert bool((counts > 25).all()), counts
+
+
+# --------------------------------------------------------------------------------------------
+# anticipation and evaluation, eq 15, on hand-built fake predictors
+# --------------------------------------------------------------------------------------------
+
+
+class Fake(Predictor):
+    """A stateless fake device: ``y = fn(x)``; records every input it is shown."""
+
+    def __init__(self, out_dim: int, fn):
+        super().__init__(1, 6, out_dim, rng_for(1), torch.device("cpu"))
+        self.fn, self.inputs = fn, []
+
+    def predict(self, x, state):
+        self.inputs.append(x.clone())
+        return self.fn(x), state
+
+    def learn(self, x, target, state):
+        raise AssertionError("anticipation must not learn")
+
+    def state_dict(self):
+        return {}
+
+    def load_state_dict(self, state):
+        pass
+
+
+class Counting(Fake):
+    """A recurrent fake: records the state it receives and returns ``state + 1`` per candidate."""
+
+    def __init__(self, out_dim: int, fn):
+        super().__init__(out_dim, fn)
+        self.states = []
+
+    def predict(self, x, state):
+        self.states.append(state.clone())
+        y, _ = super().predict(x, state)
+        if state.dim() == 2:
+            state = state[:, None, :].expand(x.shape[0], x.shape[1], state.shape[-1])
+        return y, state + 1.0
+
+
+def fake_m(x):
+    """Πm: the next command is half-way from the current one to 1."""
+    return 0.5 + 0.5 * x[..., :2]
+
+
+def fake_s(x):
+    """Πs: the mean of the current S and of the command (pan, tilt, pan, tilt)."""
+    return 0.5 * x[..., 2:] + 0.5 * x[..., [0, 1, 0, 1]]
+
+
+def fake_motiv(x):
+    """Πmotiv: Motiv^ = SM itself, so P^ = m_dpan, F^ = m_dtilt, σ^_hpan = h_pan."""
+    return x.clone()
+
+
+# R = 1 * r_inc(P) + 2 * r_inc(F) + 0.5 * r_max(σ_hpan)
+REWARD = dict(alpha=[1.0, 2.0, 0.0, 0.0, 0.5, 0.0], functions=["inc", "inc", "max", "max", "max", "max"])
+COMMANDS = torch.tensor([[0.8, 0.4], [0.2, 0.6]])  # two candidates
+SENSORY = torch.tensor([0.4, 0.6, 0.5, 0.3])
+# Candidate 0: SM1 = (0.8, 0.4 | 0.4, 0.6, 0.5, 0.3)
+#   M^ = 0.5 + 0.5 (0.8, 0.4) = (0.9, 0.7); S^ = 0.5 S + 0.5 (0.8, 0.4, 0.8, 0.4) = (0.6, 0.5, 0.65, 0.35)
+#   SM2 = (0.9, 0.7 | 0.6, 0.5, 0.65, 0.35)
+#   SM3 = (0.95, 0.85 | 0.75, 0.6, 0.775, 0.525)
+# Candidate 1: SM1 = (0.2, 0.6 | 0.4, 0.6, 0.5, 0.3)
+#   SM2 = (0.6, 0.8 | 0.3, 0.6, 0.35, 0.45)
+#   SM3 = (0.8, 0.9 | 0.45, 0.7, 0.475, 0.625)
+ROLLOUT = torch.tensor(
+    [
+        [[0.8, 0.4, 0.4, 0.6, 0.5, 0.3], [0.9, 0.7, 0.6, 0.5, 0.65, 0.35], [0.95, 0.85, 0.75, 0.6, 0.775, 0.525]],
+        [[0.2, 0.6, 0.4, 0.6, 0.5, 0.3], [0.6, 0.8, 0.3, 0.6, 0.35, 0.45], [0.8, 0.9, 0.45, 0.7, 0.475, 0.625]],
+    ]
+)  # (N, T, 6)
+# With Motiv(t) = 0.5 everywhere (agent 0):
+#   cand 0: R1 = (0.8 - 0.5) + 2 * 0 + 0.5 * 0.5 = 0.55
+#           R2 = (0.9 - 0.8) + 2 * (0.7 - 0.4) + 0.5 * 0.65 = 1.025
+#           R3 = (0.95 - 0.9) + 2 * (0.85 - 0.7) + 0.5 * 0.775 = 0.7375     total 2.3125
+#   cand 1: R1 = 0 + 2 * (0.6 - 0.5) + 0.25 = 0.45
+#           R2 = (0.6 - 0.2) + 2 * (0.8 - 0.6) + 0.5 * 0.35 = 0.975
+#           R3 = (0.8 - 0.6) + 2 * (0.9 - 0.8) + 0.5 * 0.475 = 0.6375      total 2.0625
+# With Motiv(t) = 0.9 everywhere (agent 1) only the first comparison changes:
+#   cand 0: R1 = 0 + 0 + 0.25 -> total 0.25 + 1.025 + 0.7375 = 2.0125
+#   cand 1: R1 = 0 + 0 + 0.25 -> total 0.25 + 0.975 + 0.6375 = 1.8625
+# (comparing every step with Motiv(t) = 0.5 instead would give 0.55 + 1.125 + 1.5375 for cand 0)
+EXPECTED = {
+    1: [[0.55, 0.45], [0.25, 0.25]],
+    2: [[1.575, 1.425], [1.275, 1.225]],
+    3: [[2.3125, 2.0625], [2.0125, 1.8625]],
+}
+
+
+def anticipate(horizon: int, predictors: Devices, states: Devices = Devices(None, None, None)):
+    actuation = make(2, horizon)
+    commands = COMMANDS.expand(2, 2, 2)
+    sensory = SENSORY.expand(2, 4)
+    motiv = torch.tensor([[0.5] * 6, [0.9] * 6])
+    return actuation.anticipate(commands, sensory, motiv, predictors, states, Reward(**REWARD))
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 3])
+def test_anticipate_sums_rewards_over_horizon(horizon):
+    predictors = Devices(m=Fake(2, fake_m), s=Fake(4, fake_s), motiv=Fake(6, fake_motiv))
+    total = anticipate(horizon, predictors)
+    assert total.shape == (2, 2)
+    assert_close(total, torch.tensor(EXPECTED[horizon]), atol=1e-5, rtol=0.0)
+
+
+def test_anticipate_feeds_predictions_back_as_next_sm():
+    predictors = Devices(m=Fake(2, fake_m), s=Fake(4, fake_s), motiv=Fake(6, fake_motiv))
+    anticipate(3, predictors)
+    for device in predictors:
+        assert len(device.inputs) == 3
+        seen = torch.stack(device.inputs, dim=2)  # (A, N, T, 6)
+        for agent in range(2):
+            # first step: [m_i, S(t)]; then [M^, S^] from Πm and Πs
+            assert_close(seen[agent], ROLLOUT, atol=1e-6, rtol=0.0)
+
+
+def test_anticipate_carries_each_recurrent_state_along_the_rollout():
+    predictors = Devices(m=Counting(2, fake_m), s=Counting(4, fake_s), motiv=Counting(6, fake_motiv))
+    start = Devices(
+        m=torch.tensor([[10.0], [20.0]]), s=torch.tensor([[30.0], [40.0]]), motiv=torch.tensor([[50.0], [60.0]])
+    )
+    total = anticipate(3, predictors, start)
+    assert_close(total, torch.tensor(EXPECTED[3]), atol=1e-5, rtol=0.0)
+    for device, given in zip(predictors, start, strict=True):
+        assert torch.equal(device.states[0], given)  # per agent (A, 1)
+        for j in (1, 2):  # then the state it returned, per candidate (A, N, 1)
+            assert torch.equal(device.states[j], (given + j)[:, None, :].expand(2, 2, 1))
+
+
+def test_anticipate_clips_predictions_to_unit_range():
+    def wild_motiv(x):
+        y = torch.zeros(*x.shape[:-1], 6)
+        y[..., 0], y[..., 1] = 1.7, -0.3
+        return y
+
+    def wild_s(x):
+        return torch.full((*x.shape[:-1], 4), 1.5)
+
+    predictors = Devices(m=Fake(2, fake_m), s=Fake(4, wild_s), motiv=Fake(6, wild_motiv))
+    actuation = make(2, 2)
+    reward = Reward(alpha=[1.0, 1.0, 0.0, 0.0, 0.0, 0.0], functions=["max"] * 6)
+    total = actuation.anticipate(
+        COMMANDS[None], SENSORY[None], torch.zeros(1, 6), predictors, Devices(None, None, None), reward
+    )
+    # P^ = 1.7 -> 1, F^ = -0.3 -> 0: R = 1 per step
+    assert_close(total, torch.tensor([[2.0, 2.0]]))
+    # Ŝ = 1.5 is fed back as 1
+    assert torch.equal(predictors.s.inputs[1][..., 2:], torch.ones(1, 2, 4))
+
+
+def test_act_returns_best_grid_command_and_its_return():
+    predictors = Devices(m=Fake(2, fake_m), s=Fake(4, fake_s), motiv=Fake(6, fake_motiv))
+    actuation = Actuation(candidates=9, horizon=1)  # the default grid
+    reward = Reward(alpha=[1.0, 1.0, 0.0, 0.0, 0.0, 0.0], functions=["max"] * 6)
+    # R = P^ + F^ = m_dpan + m_dtilt: the best grid command is (1, 1), R = 2
+    command, expected = actuation.act(
+        SENSORY.expand(3, 4), torch.zeros(3, 6), predictors, Devices(None, None, None), reward, rng_for(3)
+    )
+    assert torch.equal(command, torch.ones(3, 2))
+    assert_close(expected, torch.full((3,), 2.0))
+
+
+def test_act_with_random_candidates_picks_the_best_drawn_one():
+    predictors = Devices(m=Fake(2, fake_m), s=Fake(4, fake_s), motiv=Fake(6, fake_motiv))
+    actuation = Actuation(candidates=16, horizon=1, generator=RandomCandidates)
+    reward = Reward(alpha=[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], functions=["max"] * 6)
+    command, expected = actuation.act(
+        SENSORY.expand(2, 4), torch.zeros(2, 6), predictors, Devices(None, None, None), reward, rng_for(2, 7)
+    )
+    drawn = RandomCandidates(16).generate(2, rng_for(2, 7))  # the same stream, the same draw
+    best = drawn[..., 0].argmax(-1)  # R = P^ = m_dpan
+    assert torch.equal(command, drawn[torch.arange(2), best])
+    assert_close(expected, drawn[torch.arange(2), best, 0])

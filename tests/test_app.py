@@ -1,0 +1,257 @@
+"""The app end to end: every config option builds, every preset runs and writes the outputs of
+DESIGN.md §6, runs are reproducible, a population equals its agents run alone, and the
+command line answers mistakes and NaNs with one line and no files (DESIGN.md §7).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import hydra
+import numpy as np
+import pytest
+import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from selfdev_torch.run import build, run
+from selfdev_torch.types import TRAJECTORY_KEYS
+
+CONF = Path(__file__).resolve().parent.parent / "conf"
+GROUPS = ("env", "predictor", "motivation", "actuation", "experiment")
+DEVICES = ("m", "s", "motiv")
+TB_TAGS = (
+    "motivation/P",
+    "motivation/F",
+    "motivation/sigma_idpan",
+    "reward/total",
+    "head/pan",
+    "head/tilt",
+    "light/pan",
+    "light/tilt",
+    "error/m",
+    "error/s",
+    "error/motiv",
+)
+# the subprocesses: one intra-op thread (tiny tensors; extra threads only contend on 2 cores)
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+
+def options(group: str) -> list[str]:
+    return sorted(path.stem for path in (CONF / group).glob("*.yaml"))
+
+
+OPTIONS = [(group, option) for group in GROUPS for option in options(group)]
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Tiny tensors: extra intra-op threads only contend (runs 10x slower on a busy 2-core box)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def load_trajectory(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path) as data:
+        return {key: data[key] for key in data.files}
+
+
+def run_to(folder: Path, cfg) -> dict[str, np.ndarray]:
+    """Runs ``cfg`` into ``folder`` and returns its trajectory."""
+    run(cfg, folder)
+    return load_trajectory(folder / "trajectory.npz")
+
+
+# --- every option of every group composes and builds ---------------------------------------
+
+
+def test_every_group_has_options():
+    assert all(options(group) for group in GROUPS), OPTIONS
+
+
+@pytest.mark.parametrize(("group", "option"), OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
+def test_option_builds(group, option, make_cfg):
+    cfg = make_cfg(f"{group}={option}")
+    agent, env, device = build(cfg)
+    assert agent.agents == cfg.agents
+    assert device == torch.device("cpu")
+
+
+PREDICTORS = [(device, option) for device in DEVICES for option in options("predictor")]
+
+
+@pytest.mark.parametrize(("device", "option"), PREDICTORS, ids=[f"{d}={o}" for d, o in PREDICTORS])
+def test_predictor_for_one_device_builds(device, option, make_cfg):
+    cfg = make_cfg(f"predictor@predictors.{device}={option}")
+    agent, _, _ = build(cfg)
+    own = hydra.utils.get_class(cfg.predictors[device]._target_)
+    shared = hydra.utils.get_class(cfg.predictor._target_)
+    assert type(getattr(agent.predictors, device)) is own
+    assert all(type(getattr(agent.predictors, d)) is shared for d in DEVICES if d != device)
+
+
+# --- every preset runs and writes the outputs --------------------------------------------
+
+
+def check_trajectory(path: Path, agents: int, steps: int) -> dict[str, np.ndarray]:
+    trajectory = load_trajectory(path)
+    assert sorted(trajectory) == sorted(TRAJECTORY_KEYS)
+    for key, array in trajectory.items():
+        assert array.dtype == np.float32, key
+        assert array.shape == (agents, steps), key
+    return trajectory
+
+
+def check_metrics(path: Path, trajectory: dict[str, np.ndarray], agents: int, steps: int) -> None:
+    metrics = json.loads(path.read_text())
+    assert metrics["steps"] == steps and metrics["agents"] == agents
+    assert metrics["wall_s"] > 0 and metrics["agent_steps_per_s"] > 0
+    assert sorted(metrics["final"]) == sorted(TRAJECTORY_KEYS)
+    tail = max(1, steps // 10)
+    for key in TRAJECTORY_KEYS:
+        expected = float(trajectory[key][:, -tail:].mean())
+        assert metrics["final"][key] == pytest.approx(expected, rel=1e-6, abs=1e-9), key
+
+
+def check_tensorboard(folder: Path, steps: int) -> None:
+    events = EventAccumulator(str(folder), size_guidance={"scalars": 0, "tensors": 0})
+    events.Reload()
+    tags = events.Tags()
+    assert set(TB_TAGS) <= set(tags["scalars"])
+    assert [e.step for e in events.Scalars("reward/total")] == list(range(steps))
+    text = [name for name in tags["tensors"] if name.startswith("config")]
+    assert text, tags["tensors"]
+    config = events.Tensors(text[0])[0]
+    assert config.step == 0
+    assert b"steps: " in config.tensor_proto.string_val[0]
+
+
+@pytest.mark.parametrize("preset", options("experiment"))
+def test_experiment_runs_and_writes_outputs(preset, tmp_path, make_cfg):
+    agents, steps = 2, 20
+    metrics = run(make_cfg(f"experiment={preset}", steps=steps, agents=agents), tmp_path)
+    assert metrics["steps"] == steps
+    trajectory = check_trajectory(tmp_path / "trajectory.npz", agents, steps)
+    check_metrics(tmp_path / "metrics.json", trajectory, agents, steps)
+    assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
+    check_tensorboard(tmp_path / "tb", steps)
+
+
+# --- reproducibility and independence of agents ------------------------------------------
+
+
+@pytest.mark.parametrize("predictor", ["prototype", "elman"])
+def test_same_seed_same_trajectory(predictor, tmp_path, make_cfg):
+    overrides = (f"predictor={predictor}", "seed=3")
+    first = run_to(tmp_path / "a", make_cfg(*overrides, steps=40))
+    second = run_to(tmp_path / "b", make_cfg(*overrides, steps=40))
+    for key in TRAJECTORY_KEYS:
+        assert np.array_equal(first[key], second[key]), key
+
+
+@pytest.mark.parametrize("override", ["predictor=prototype", "predictor=elman", "actuation=random"])
+def test_population_equals_agents_alone(override, tmp_path, make_cfg):
+    seed, steps = 7, 200
+    population = run_to(tmp_path / "all", make_cfg(override, f"seed={seed}", steps=steps, agents=3))
+    for i in range(3):
+        alone = run_to(tmp_path / f"{i}", make_cfg(override, f"seed={seed + i}", steps=steps, agents=1))
+        for key in TRAJECTORY_KEYS:
+            np.testing.assert_allclose(population[key][i], alone[key][0], rtol=0, atol=1e-5, err_msg=key)
+
+
+# --- the app in a subprocess -------------------------------------------------------------
+
+
+def console_script() -> str:
+    beside = Path(sys.executable).parent / "selfdev-run"
+    return str(beside) if beside.exists() else shutil.which("selfdev-run") or "selfdev-run"
+
+
+APPS = {"module": [sys.executable, "-m", "selfdev_torch"], "script": [console_script()]}
+
+
+def app(args: list[str], cwd: Path, how: str = "module") -> subprocess.CompletedProcess:
+    command = [*APPS[how], *args]
+    return subprocess.run(command, cwd=cwd, env=ENV, capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("how", sorted(APPS))
+def test_app_runs(how, tmp_path):
+    result = app(["steps=5", "agents=2", f"hydra.run.dir={tmp_path / 'run'}"], tmp_path, how)
+    assert result.returncode == 0, result.stderr
+    folder = tmp_path / "run"
+    for name in ("trajectory.npz", "metrics.json", ".hydra/config.yaml"):
+        assert (folder / name).is_file(), name
+    assert list((folder / "tb").glob("events.out.tfevents.*"))
+    check_trajectory(folder / "trajectory.npz", agents=2, steps=5)
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]
+
+
+@pytest.mark.parametrize("how", sorted(APPS))
+def test_app_help(how, tmp_path):
+    result = app(["--help"], tmp_path, how)
+    assert result.returncode == 0, result.stderr
+    assert "predictor" in result.stdout and "experiment" in result.stdout
+    assert not list(tmp_path.iterdir())
+
+
+# each bad command line → the key its error line must name
+BAD = {
+    "foo=1": "foo",
+    "predictor=nope": "predictor",
+    "steps=abc": "steps",
+    "steps=-5": "steps",
+    "agents=0": "agents",
+    "motivation.stability_window=0": "motivation.stability_window",
+    "motivation.familiarity_window=0": "motivation.familiarity_window",
+    "motivation.reward.alpha=[1,2]": "motivation.reward.alpha",
+    "device=cuda": "device",
+    "actuation.candidates=24": "actuation.candidates",
+    "actuation.horizon=0": "actuation.horizon",
+    "-m steps=5,-1": "steps",
+}
+HAS_CUDA = torch.cuda.is_available()
+NO_CUDA = pytest.mark.skipif(HAS_CUDA, reason="CUDA is available here, so device=cuda is a valid value")
+
+
+@pytest.fixture(scope="module")
+def bad_runs(tmp_path_factory) -> dict[str, tuple[subprocess.CompletedProcess, Path]]:
+    """Every bad command line, run side by side, each from an empty folder of its own."""
+    cases = [case for case in BAD if not (case == "device=cuda" and HAS_CUDA)]
+    folders = {case: tmp_path_factory.mktemp("bad") for case in cases}
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
+        results = pool.map(lambda case: app(case.split(), folders[case]), cases)
+        return {case: (result, folders[case]) for case, result in zip(cases, results, strict=True)}
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, marks=NO_CUDA) if c == "device=cuda" else c for c in BAD])
+def test_bad_input_is_one_line_and_no_files(case, bad_runs):
+    result, cwd = bad_runs[case]
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].strip(), result.stderr
+    assert BAD[case] in lines[0]
+    assert not list(cwd.iterdir())
+
+
+def test_nan_stops_the_run(tmp_path):
+    folder = tmp_path / "run"
+    args = ["predictor=elman", "predictor.lr=1e30", "steps=20", f"hydra.run.dir={folder}"]
+    result = app(args, tmp_path)
+    assert result.returncode == 3, result.stderr
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].strip(), result.stderr
+    assert re.search(r"\bstep \d+", lines[0]) and re.search(r"\bagent \d+", lines[0]), lines[0]
+    assert any(re.search(rf"\b{key}\b", lines[0]) for key in TRAJECTORY_KEYS if len(key) > 1), lines[0]
+    assert not (folder / "trajectory.npz").exists()
+    assert not (folder / "metrics.json").exists()

@@ -1,0 +1,411 @@
+"""The predictors Prototype, Elman and LastValue against the contract of DESIGN.md §4."""
+
+from __future__ import annotations
+
+import copy
+from functools import partial
+
+import pytest
+import torch
+from torch import nn
+from torch.testing import assert_close
+
+from selfdev_torch.predictors import Elman, LastValue, Prototype, mean_abs_error
+from selfdev_torch.rng import AgentRNG
+
+IN_DIM = 6
+OUT_DIMS = {"m": 2, "s": 4, "motiv": 6}  # Πm: 6→2, Πs: 6→4, Πmotiv: 6→6
+CLASSES = {"prototype": Prototype, "elman": Elman, "last_value": LastValue}
+
+
+def build(cls, out_dim: int, seed: int = 0, agents: int = 1, **kwargs):
+    rng = AgentRNG.for_population(seed, agents).child("predictor")
+    return cls(agents, IN_DIM, out_dim, rng, torch.device("cpu"), **kwargs)
+
+
+def data(steps: int, agents: int, out_dim: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Inputs ``(steps, A, 6)`` and targets ``(steps, A, D)`` uniform in [0, 1)."""
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(steps, agents, IN_DIM, generator=g), torch.rand(steps, agents, out_dim, generator=g)
+
+
+def sinusoid(steps: int, out_dim: int, delta: float = 0.37) -> tuple[torch.Tensor, torch.Tensor]:
+    """A learnable signal: x(t) a point on a closed curve, the target the next point's features.
+
+    ``x_j(t) = 0.5 + 0.4 sin(δt + j)`` and ``y_d(t) = 0.5 + 0.4 sin(δ(t+1) + 0.7 d)``: the target is a
+    smooth deterministic function of the input. δ is irrational in turns, so points never repeat.
+    """
+    phase = torch.arange(steps + 1, dtype=torch.float32) * delta
+    x = 0.5 + 0.4 * torch.sin(phase[:-1, None] + torch.arange(IN_DIM))
+    y = 0.5 + 0.4 * torch.sin(phase[1:, None] + 0.7 * torch.arange(out_dim))
+    return x[:, None], y[:, None]  # (steps, 1, D)
+
+
+def run_learn(predictor, xs: torch.Tensor, ys: torch.Tensor, state=None):
+    state = predictor.initial_state(xs.shape[1]) if state is None else state
+    errors = []
+    for x, y in zip(xs, ys, strict=True):
+        error, state = predictor.learn(x, y, state)
+        errors.append(error)
+    return torch.stack(errors), state
+
+
+def assert_same(a, b):
+    """Nested dicts/lists/tensors equal exactly."""
+    if isinstance(a, torch.Tensor):
+        assert isinstance(b, torch.Tensor) and a.shape == b.shape and torch.equal(a, b)
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for key in a:
+            assert_same(a[key], b[key])
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b)
+        for x, y in zip(a, b, strict=True):
+            assert_same(x, y)
+    else:
+        assert a == b
+
+
+# --------------------------------------------------------------------------------------------
+# online learning on a learnable signal
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("device", list(OUT_DIMS))
+@pytest.mark.parametrize("name", ["prototype", "elman"])
+def test_online_error_falls_on_learnable_signal(name, device):
+    out_dim = OUT_DIMS[device]
+    xs, ys = sinusoid(300, out_dim)
+    errors, _ = run_learn(build(CLASSES[name], out_dim, seed=3), xs, ys)
+    assert errors.shape == (300, 1)
+    first, last = errors[:50].mean().item(), errors[-50:].mean().item()
+    assert last < 0.5 * first, (first, last)
+    assert last < 0.15
+
+
+@pytest.mark.parametrize("device", list(OUT_DIMS))
+def test_last_value_is_exact_on_constant_target(device):
+    out_dim = OUT_DIMS[device]
+    target = torch.linspace(0.1, 0.9, out_dim)[None]  # (1, D)
+    predictor = build(LastValue, out_dim)
+    xs, _ = data(20, 1, out_dim)
+    errors, _ = run_learn(predictor, xs, target.expand(20, 1, out_dim))
+    # before anything is seen it predicts 0.5: error mean |0.5 - target|; exact from then on
+    assert_close(errors[0], (0.5 - target).abs().mean(-1))
+    assert torch.equal(errors[1:], torch.zeros(19, 1))
+    y, _ = predictor.predict(torch.rand(1, 3, IN_DIM), None)
+    assert torch.equal(y, target[:, None].expand(1, 3, out_dim))
+
+
+def test_mean_abs_error_is_mean_over_features():
+    prediction = torch.tensor([[0.1, 0.5, 0.9], [0.0, 0.0, 0.0]])
+    target = torch.tensor([[0.2, 0.5, 0.6], [1.0, 0.5, 0.0]])
+    assert_close(mean_abs_error(prediction, target), torch.tensor([(0.1 + 0.0 + 0.3) / 3, 0.5]))
+
+
+# --------------------------------------------------------------------------------------------
+# Prototype: the documented rules on hand-computed values
+# --------------------------------------------------------------------------------------------
+
+
+def unit(i: float) -> torch.Tensor:
+    """A point ``(i, 0, 0, 0, 0, 0)`` for one agent, ``(1, 6)``."""
+    x = torch.zeros(1, IN_DIM)
+    x[0, 0] = i
+    return x
+
+
+def test_prototype_inverse_distance_weighted_k_nearest():
+    predictor = build(Prototype, 2, capacity=10, k=2)
+    y, _ = predictor.predict(torch.rand(1, 4, IN_DIM), None)
+    assert torch.equal(y, torch.full((1, 4, 2), 0.5))  # nothing stored: every candidate ties
+    e0, _ = predictor.learn(unit(0.0), torch.tensor([[0.0, 0.2]]), None)
+    e1, _ = predictor.learn(unit(1.0), torch.tensor([[1.0, 0.6]]), None)
+    e2, _ = predictor.learn(unit(3.0), torch.tensor([[0.9, 0.9]]), None)
+    assert_close(e0, torch.tensor([(0.5 + 0.3) / 2]))  # before any prototype: 0.5
+    assert_close(e1, torch.tensor([(1.0 + 0.4) / 2]))  # one prototype: its target (0, 0.2)
+    query = torch.cat([unit(0.25), unit(0.0), unit(2.0)])[None]  # (1, 3, 6)
+    y, state = predictor.predict(query, None)
+    assert state is None
+    # x = 0.25: nearest 0 (d 0.25) and 1 (d 0.75); weights 4 : 4/3 -> 0.75, 0.25
+    # x = 0: exactly on a prototype -> its target (weights 1e6 : 1)
+    # x = 2: nearest 1 and 3 at d 1 each -> the plain mean of their targets
+    expected = torch.tensor([[[0.25, 0.3], [0.0, 0.2], [0.95, 0.75]]])
+    assert_close(y, expected, atol=1e-5, rtol=0.0)
+
+
+def test_prototype_full_memory_replaces_nearest():
+    predictor = build(Prototype, 1, capacity=2, k=1)
+    predictor.learn(unit(0.0), torch.tensor([[0.1]]), None)
+    predictor.learn(unit(1.0), torch.tensor([[0.9]]), None)
+    predictor.learn(unit(0.8), torch.tensor([[0.4]]), None)  # full: replaces the one at 1.0
+    assert predictor.count == 2
+    y, _ = predictor.predict(torch.cat([unit(0.0), unit(1.0)])[None], None)
+    assert_close(y, torch.tensor([[[0.1], [0.4]]]))
+
+
+def test_prototype_between_insertions_moves_nearest_target_by_rate():
+    predictor = build(Prototype, 1, capacity=10, k=1, every=2, rate=0.25)
+    predictor.learn(unit(0.0), torch.tensor([[0.2]]), None)  # step 0: inserted
+    error, _ = predictor.learn(unit(0.1), torch.tensor([[1.0]]), None)  # step 1: moved
+    assert predictor.count == 1
+    assert_close(error, torch.tensor([0.8]))
+    y, _ = predictor.predict(unit(0.0)[None], None)
+    assert_close(y, torch.tensor([[[0.2 + 0.25 * 0.8]]]))
+
+
+# --------------------------------------------------------------------------------------------
+# Elman: forward equals torch.nn.RNN, learn equals one SGD step by autograd
+# --------------------------------------------------------------------------------------------
+
+
+def torch_copy(elman: Elman, agent: int) -> tuple[nn.RNN, nn.Linear]:
+    p = elman.params
+    rnn = nn.RNN(IN_DIM, elman.hidden, nonlinearity="tanh", batch_first=True)
+    out = nn.Linear(elman.hidden, elman.out_dim)
+    with torch.no_grad():
+        rnn.weight_ih_l0.copy_(p["weight_ih"][agent])
+        rnn.weight_hh_l0.copy_(p["weight_hh"][agent])
+        rnn.bias_ih_l0.copy_(p["bias_ih"][agent])
+        rnn.bias_hh_l0.copy_(p["bias_hh"][agent])
+        out.weight.copy_(p["weight_out"][agent])
+        out.bias.copy_(p["bias_out"][agent])
+    return rnn, out
+
+
+@pytest.mark.parametrize("device", list(OUT_DIMS))
+def test_elman_forward_equals_torch_rnn(device):
+    out_dim, agents, candidates, steps = OUT_DIMS[device], 2, 3, 5
+    elman = build(Elman, out_dim, seed=1, agents=agents, hidden=7)
+    g = torch.Generator().manual_seed(1)
+    xs = torch.rand(steps, agents, candidates, IN_DIM, generator=g)
+    h0 = torch.rand(agents, 7, generator=g) - 0.5  # a per-agent start state
+    state, ys = h0, []
+    for x in xs:
+        y, state = elman.predict(x, state)
+        ys.append(y)
+    ys = torch.stack(ys, dim=2)  # (A, N, T, D)
+    for a in range(agents):
+        rnn, out = torch_copy(elman, a)
+        with torch.no_grad():
+            hidden, h_last = rnn(xs[:, a].transpose(0, 1), h0[a].expand(1, candidates, 7).contiguous())
+            expected = out(hidden)  # (N, T, D)
+        assert_close(ys[a], expected, atol=1e-6, rtol=1e-5)
+        assert_close(state[a], h_last[0], atol=1e-6, rtol=1e-5)
+
+
+class ElmanModule(nn.Module):
+    """An ordinary single-agent copy of the Elman network for autograd."""
+
+    def __init__(self, elman: Elman, agent: int):
+        super().__init__()
+        self.p = nn.ParameterDict(
+            {k: nn.Parameter(v[agent].detach().clone()) for k, v in elman.params.items()}
+        )
+
+    def forward(self, x, h):
+        p = self.p
+        h_next = torch.tanh(x @ p["weight_ih"].T + p["bias_ih"] + h @ p["weight_hh"].T + p["bias_hh"])
+        return h_next @ p["weight_out"].T + p["bias_out"], h_next
+
+
+@pytest.mark.parametrize("device", list(OUT_DIMS))
+def test_elman_learn_equals_one_sgd_step(device):
+    out_dim, agents, lr = OUT_DIMS[device], 2, 0.3
+    elman = build(Elman, out_dim, seed=2, agents=agents, hidden=5, lr=lr)
+    modules = [ElmanModule(elman, a) for a in range(agents)]
+    optimizers = [torch.optim.SGD(m.parameters(), lr=lr) for m in modules]
+    xs, ys = data(3, agents, out_dim, seed=2)
+    state = elman.initial_state(agents)
+    hs = [torch.zeros(5) for _ in range(agents)]
+    for x, target in zip(xs, ys, strict=True):
+        error, state = elman.learn(x, target, state)
+        for a, (module, optimizer) in enumerate(zip(modules, optimizers, strict=True)):
+            y, h_next = module(x[a], hs[a])
+            loss = 0.5 * ((y - target[a]) ** 2).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            assert_close(error[a], (y.detach() - target[a]).abs().mean(), atol=1e-6, rtol=1e-5)
+            assert_close(state[a], h_next.detach(), atol=1e-6, rtol=1e-5)
+            hs[a] = h_next.detach()
+            for name, value in module.p.items():
+                assert_close(elman.params[name][a].detach(), value.detach(), atol=1e-6, rtol=1e-5)
+    # the weights did move
+    start = build(Elman, out_dim, seed=2, agents=agents, hidden=5, lr=lr).params["weight_out"]
+    assert not torch.equal(elman.params["weight_out"].detach(), start.detach())
+
+
+def test_elman_learn_by_hand_with_zero_weights():
+    elman = build(Elman, 2, hidden=3, lr=0.5)
+    with torch.no_grad():
+        for value in elman.params.values():
+            value.zero_()
+        elman.params["bias_out"].copy_(torch.tensor([[0.2, 0.6]]))
+    x, target = torch.full((1, IN_DIM), 0.5), torch.tensor([[0.4, 0.1]])
+    error, h = elman.learn(x, target, elman.initial_state(1))
+    # h = tanh(0) = 0, y = b_out = (0.2, 0.6): error (0.2 + 0.5) / 2;
+    # dL/db_out = (y - target) / D = (-0.1, 0.25) -> b_out -= 0.5 * that = (0.25, 0.475);
+    # every other gradient is 0 (h = 0 and W_out = 0)
+    assert_close(error, torch.tensor([0.35]))
+    assert torch.equal(h, torch.zeros(1, 3))
+    assert_close(elman.params["bias_out"].detach(), torch.tensor([[0.25, 0.475]]))
+    assert torch.equal(elman.params["weight_ih"].detach(), torch.zeros(1, 3, IN_DIM))
+
+
+# --------------------------------------------------------------------------------------------
+# contract: independence, purity of predict, state dicts, shapes
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("device", list(OUT_DIMS))
+@pytest.mark.parametrize("name", list(CLASSES))
+def test_agents_are_independent(name, device):
+    out_dim, seed = OUT_DIMS[device], 11
+    population = build(CLASSES[name], out_dim, seed=seed, agents=3)
+    single = build(CLASSES[name], out_dim, seed=seed + 1, agents=1)
+    xs, ys = data(25, 3, out_dim, seed=4)
+    queries = torch.rand(25, 3, 4, IN_DIM, generator=torch.Generator().manual_seed(5))
+    state_p, state_1 = population.initial_state(3), single.initial_state(1)
+    for x, y, q in zip(xs, ys, queries, strict=True):
+        pred_p, _ = population.predict(q, state_p)
+        pred_1, _ = single.predict(q[1:2], state_1)
+        assert torch.equal(pred_p[1:2], pred_1)
+        error_p, state_p = population.learn(x, y, state_p)
+        error_1, state_1 = single.learn(x[1:2], y[1:2], state_1)
+        assert torch.equal(error_p[1:2], error_1)
+        if state_1 is not None:
+            assert torch.equal(state_p[1:2], state_1)
+    # and the other agents really saw other numbers
+    assert not torch.equal(pred_p[0], pred_p[1])
+
+
+def test_elman_agents_start_from_their_own_weights():
+    population = build(Elman, 4, seed=11, agents=3)
+    for a in range(3):
+        single = build(Elman, 4, seed=11 + a, agents=1)
+        for name, value in population.params.items():
+            assert torch.equal(value[a], single.params[name][0])
+    assert not torch.equal(population.params["weight_ih"][0], population.params["weight_ih"][1])
+
+
+def trained(name: str, out_dim: int, seed: int = 0, **kwargs):
+    predictor = build(CLASSES[name], out_dim, seed=seed, agents=2, **kwargs)
+    xs, ys = data(15, 2, out_dim, seed=seed)
+    _, state = run_learn(predictor, xs, ys)
+    return predictor, state
+
+
+@pytest.mark.parametrize("name", list(CLASSES))
+def test_predict_does_not_change_predictor(name):
+    predictor, state = trained(name, 4)
+    before = copy.deepcopy(predictor.state_dict())
+    query = torch.rand(2, 5, IN_DIM)
+    y1, _ = predictor.predict(query, state)
+    y2, _ = predictor.predict(query, state)
+    assert_same(predictor.state_dict(), before)
+    assert torch.equal(y1, y2)
+
+
+STATEFUL_OPTIMIZERS = {
+    "momentum": partial(torch.optim.SGD, lr=0.1, momentum=0.9),
+    "adam": partial(torch.optim.Adam, lr=0.01),
+}
+
+
+def check_round_trip(name: str, kwargs: dict, through_file: bool, tmp_path=None) -> None:
+    """Train a predictor, load its state dict into a fresh one (other seed), then both must
+    predict and learn identically."""
+    source, state = trained(name, 6, seed=0, **kwargs)
+    target = build(CLASSES[name], 6, seed=9, agents=2, **kwargs)
+    saved = source.state_dict()
+    if through_file:
+        torch.save(saved, tmp_path / "predictor.pt")
+        saved = torch.load(tmp_path / "predictor.pt", weights_only=False)
+    target.load_state_dict(saved)
+    assert_same(target.state_dict(), source.state_dict())
+    xs, ys = data(5, 2, 6, seed=7)
+    state_t = state
+    for x, y in zip(xs, ys, strict=True):
+        query = torch.rand(2, 3, IN_DIM)
+        assert torch.equal(source.predict(query, state)[0], target.predict(query, state_t)[0])
+        error_s, state = source.learn(x, y, state)
+        error_t, state_t = target.learn(x, y, state_t)
+        assert torch.equal(error_s, error_t)
+
+
+@pytest.mark.parametrize("name", list(CLASSES))
+def test_state_dict_round_trip(name):
+    check_round_trip(name, {}, through_file=False)
+
+
+@pytest.mark.parametrize("optimizer", list(STATEFUL_OPTIMIZERS))
+def test_elman_stateful_optimizer_round_trip_through_file(optimizer, tmp_path):
+    check_round_trip("elman", {"optimizer": STATEFUL_OPTIMIZERS[optimizer]}, through_file=True, tmp_path=tmp_path)
+
+
+def test_state_dict_is_a_snapshot():
+    """A state dict taken, then the predictor trained on: the dict must not move with it."""
+    for name in ("prototype", "last_value", "elman"):
+        predictor, state = trained(name, 4)
+        saved = predictor.state_dict()
+        frozen = copy.deepcopy(saved)
+        xs, ys = data(5, 2, 4, seed=3)
+        run_learn(predictor, xs, ys, state)
+        assert_same(saved, frozen)
+
+
+BUG_LIVE_OPTIMIZER_STATE = (
+    "package bug: Elman.state_dict() returns the optimizer's live state tensors (momentum / Adam "
+    "buffers), so a saved dict moves on with training, and a predictor loaded from it shares "
+    "those buffers with the source"
+)
+
+
+@pytest.mark.xfail(strict=True, reason=BUG_LIVE_OPTIMIZER_STATE)
+@pytest.mark.parametrize("optimizer", list(STATEFUL_OPTIMIZERS))
+def test_elman_stateful_optimizer_state_dict_is_a_snapshot(optimizer):
+    predictor, state = trained("elman", 4, optimizer=STATEFUL_OPTIMIZERS[optimizer])
+    saved = predictor.state_dict()
+    frozen = copy.deepcopy(saved)
+    xs, ys = data(5, 2, 4, seed=3)
+    run_learn(predictor, xs, ys, state)
+    assert_same(saved, frozen)
+
+
+@pytest.mark.xfail(strict=True, reason=BUG_LIVE_OPTIMIZER_STATE)
+@pytest.mark.parametrize("optimizer", list(STATEFUL_OPTIMIZERS))
+def test_elman_stateful_optimizer_round_trip_in_memory(optimizer):
+    check_round_trip("elman", {"optimizer": STATEFUL_OPTIMIZERS[optimizer]}, through_file=False)
+
+
+@pytest.mark.parametrize("name", list(CLASSES))
+def test_predict_shapes_per_agent_and_per_candidate_state(name):
+    agents, candidates, out_dim = 2, 5, 4
+    predictor, state = trained(name, out_dim)
+    query = torch.rand(agents, candidates, IN_DIM)
+    y, next_state = predictor.predict(query, state)
+    assert y.shape == (agents, candidates, out_dim)
+    if state is None:
+        assert next_state is None
+        return
+    hidden = state.shape[-1]
+    assert state.shape == (agents, hidden)
+    assert next_state.shape == (agents, candidates, hidden)
+    # a per-candidate state (A, N, H) gives the same as the per-agent one broadcast over N
+    y_wide, state_wide = predictor.predict(query, state[:, None].expand(agents, candidates, hidden))
+    assert_close(y_wide, y)
+    assert_close(state_wide, next_state)
+    # and a rollout step from a per-candidate state keeps the shape
+    y2, state2 = predictor.predict(query, next_state)
+    assert y2.shape == (agents, candidates, out_dim)
+    assert state2.shape == (agents, candidates, hidden)
+
+
+@pytest.mark.parametrize("name", list(CLASSES))
+def test_learn_shapes(name):
+    predictor = build(CLASSES[name], 6, agents=3)
+    error, state = predictor.learn(torch.rand(3, IN_DIM), torch.rand(3, 6), predictor.initial_state(3))
+    assert error.shape == (3,)
+    if state is not None:
+        assert state.shape == (3, predictor.hidden)
