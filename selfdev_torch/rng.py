@@ -71,7 +71,10 @@ class AgentRNG:
         return out.reshape(self.agents, *shape)
 
     def uniform(self, shape: tuple[int, ...], low: float = 0.0, high: float = 1.0) -> Tensor:
-        """Uniform floats in ``[low, high)``, shape ``(A, *shape)``, 24 bits of resolution."""
+        """Uniform floats in ``[low, high)``, shape ``(A, *shape)``, 24 bits of resolution.
+
+        (``high`` itself can come out through float rounding when ``|low| >> high - low``.)
+        """
         unit = (self.bits(shape) >> 8).to(torch.get_default_dtype()) * (1.0 / (1 << 24))
         return low + (high - low) * unit
 

@@ -194,8 +194,16 @@ SENSORY = torch.tensor([0.4, 0.6, 0.5, 0.3])
 #   SM3 = (0.8, 0.9 | 0.45, 0.7, 0.475, 0.625)
 ROLLOUT = torch.tensor(
     [
-        [[0.8, 0.4, 0.4, 0.6, 0.5, 0.3], [0.9, 0.7, 0.6, 0.5, 0.65, 0.35], [0.95, 0.85, 0.75, 0.6, 0.775, 0.525]],
-        [[0.2, 0.6, 0.4, 0.6, 0.5, 0.3], [0.6, 0.8, 0.3, 0.6, 0.35, 0.45], [0.8, 0.9, 0.45, 0.7, 0.475, 0.625]],
+        [
+            [0.8, 0.4, 0.4, 0.6, 0.5, 0.3],
+            [0.9, 0.7, 0.6, 0.5, 0.65, 0.35],
+            [0.95, 0.85, 0.75, 0.6, 0.775, 0.525],
+        ],
+        [
+            [0.2, 0.6, 0.4, 0.6, 0.5, 0.3],
+            [0.6, 0.8, 0.3, 0.6, 0.35, 0.45],
+            [0.8, 0.9, 0.45, 0.7, 0.475, 0.625],
+        ],
     ]
 )  # (N, T, 6)
 # With Motiv(t) = 0.5 everywhere (agent 0):
@@ -216,7 +224,10 @@ EXPECTED = {
 }
 
 
-def anticipate(horizon: int, predictors: Devices, states: Devices = Devices(None, None, None)):
+NO_STATES = Devices(None, None, None)
+
+
+def anticipate(horizon: int, predictors: Devices, states: Devices = NO_STATES):
     actuation = make(2, horizon)
     commands = COMMANDS.expand(2, 2, 2)
     sensory = SENSORY.expand(2, 4)
@@ -246,7 +257,9 @@ def test_anticipate_feeds_predictions_back_as_next_sm():
 def test_anticipate_carries_each_recurrent_state_along_the_rollout():
     predictors = Devices(m=Counting(2, fake_m), s=Counting(4, fake_s), motiv=Counting(6, fake_motiv))
     start = Devices(
-        m=torch.tensor([[10.0], [20.0]]), s=torch.tensor([[30.0], [40.0]]), motiv=torch.tensor([[50.0], [60.0]])
+        m=torch.tensor([[10.0], [20.0]]),
+        s=torch.tensor([[30.0], [40.0]]),
+        motiv=torch.tensor([[50.0], [60.0]]),
     )
     total = anticipate(3, predictors, start)
     assert_close(total, torch.tensor(EXPECTED[3]), atol=1e-5, rtol=0.0)
@@ -269,7 +282,7 @@ def test_anticipate_clips_predictions_to_unit_range():
     actuation = make(2, 2)
     reward = Reward(alpha=[1.0, 1.0, 0.0, 0.0, 0.0, 0.0], functions=["max"] * 6)
     total = actuation.anticipate(
-        COMMANDS[None], SENSORY[None], torch.zeros(1, 6), predictors, Devices(None, None, None), reward
+        COMMANDS[None], SENSORY[None], torch.zeros(1, 6), predictors, NO_STATES, reward
     )
     # P^ = 1.7 -> 1, F^ = -0.3 -> 0: R = 1 per step
     assert_close(total, torch.tensor([[2.0, 2.0]]))
@@ -283,7 +296,7 @@ def test_act_returns_best_grid_command_and_its_return():
     reward = Reward(alpha=[1.0, 1.0, 0.0, 0.0, 0.0, 0.0], functions=["max"] * 6)
     # R = P^ + F^ = m_dpan + m_dtilt: the best grid command is (1, 1), R = 2
     command, expected = actuation.act(
-        SENSORY.expand(3, 4), torch.zeros(3, 6), predictors, Devices(None, None, None), reward, rng_for(3)
+        SENSORY.expand(3, 4), torch.zeros(3, 6), predictors, NO_STATES, reward, rng_for(3)
     )
     assert torch.equal(command, torch.ones(3, 2))
     assert_close(expected, torch.full((3,), 2.0))
@@ -294,7 +307,7 @@ def test_act_with_random_candidates_picks_the_best_drawn_one():
     actuation = Actuation(candidates=16, horizon=1, generator=RandomCandidates)
     reward = Reward(alpha=[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], functions=["max"] * 6)
     command, expected = actuation.act(
-        SENSORY.expand(2, 4), torch.zeros(2, 6), predictors, Devices(None, None, None), reward, rng_for(2, 7)
+        SENSORY.expand(2, 4), torch.zeros(2, 6), predictors, NO_STATES, reward, rng_for(2, 7)
     )
     drawn = RandomCandidates(16).generate(2, rng_for(2, 7))  # the same stream, the same draw
     best = drawn[..., 0].argmax(-1)  # R = P^ = m_dpan

@@ -285,7 +285,9 @@ def test_transition_key_digits_in_base_bins():
     sm_previous = torch.tensor([[0.05, 0.3, 0.5, 0.7, 0.95, 1.0]])
     sensory = torch.tensor([[0.1, 0.25, 0.65, -0.1]])
     # bins = 5: digits floor(5 v) clipped to [0, 4]: 0, 1, 2, 3, 4, 4 (1.0 clipped), 0, 1, 3, 0
-    expected = 0 * 1 + 1 * 5 + 2 * 25 + 3 * 125 + 4 * 625 + 4 * 3125 + 0 * 5**6 + 1 * 5**7 + 3 * 5**8 + 0 * 5**9
+    expected = (
+        0 * 1 + 1 * 5 + 2 * 25 + 3 * 125 + 4 * 625 + 4 * 3125 + 0 * 5**6 + 1 * 5**7 + 3 * 5**8 + 0 * 5**9
+    )
     key = transition_key(sm_previous, sensory, bins=5)
     assert key.dtype == torch.int64
     assert key.tolist() == [expected]

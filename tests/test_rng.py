@@ -73,10 +73,14 @@ def test_successive_draws_differ():
 
 def test_determinism():
     for a, b in zip(
-        draw_sequence(AgentRNG.for_population(42, 3)), draw_sequence(AgentRNG.for_population(42, 3)), strict=True
+        draw_sequence(AgentRNG.for_population(42, 3)),
+        draw_sequence(AgentRNG.for_population(42, 3)),
+        strict=True,
     ):
         assert torch.equal(a, b)
-    assert not torch.equal(AgentRNG.for_population(42, 1).bits((8,)), AgentRNG.for_population(43, 1).bits((8,)))
+    assert not torch.equal(
+        AgentRNG.for_population(42, 1).bits((8,)), AgentRNG.for_population(43, 1).bits((8,))
+    )
 
 
 def test_state_dict_resumes_the_stream():

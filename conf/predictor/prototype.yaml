@@ -5,3 +5,4 @@ capacity: 500         # prototypes kept per agent and device
 k: 3                  # nearest prototypes combined (inverse-distance weights)
 every: 1              # a new prototype is learned every this many steps
 rate: 0.5             # between insertions, the nearest target moves this far toward the observed one
+ridge: null           # null: weighted mean of the k nearest; a number: local linear fit (slope penalty)

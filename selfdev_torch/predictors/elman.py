@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from functools import partial
@@ -96,11 +97,11 @@ class Elman(Predictor):
     def state_dict(self) -> dict:
         return {
             "params": {k: v.detach().clone() for k, v in self.params.items()},
-            "optimizer": self.optimizer.state_dict(),
+            "optimizer": copy.deepcopy(self.optimizer.state_dict()),  # a snapshot, not live buffers
         }
 
     def load_state_dict(self, state: dict) -> None:
         with torch.no_grad():
             for name, value in state["params"].items():
                 self.params[name].copy_(value)
-        self.optimizer.load_state_dict(state["optimizer"])
+        self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))

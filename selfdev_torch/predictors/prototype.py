@@ -24,9 +24,12 @@ class Prototype(Predictor):
       overwrites the old experience it contradicts (the devices must track a moving target);
     - between insertions the nearest prototype's target moves toward the observed one by
       ``rate``;
-    - the prediction is the inverse-distance-weighted mean of the targets of the ``k`` nearest
-      prototypes (Euclidean distance in the normalised input space); before any prototype is
-      stored every prediction is 0.5, so all candidates tie.
+    - the prediction combines the ``k`` nearest prototypes (Euclidean distance in the
+      normalised input space) with inverse-distance weights. With ``ridge = None`` it is their
+      weighted mean; otherwise it is a locally weighted linear fit around the query (ridge
+      penalty ``ridge`` on the slopes), which "extrapolates the result for unknown regions": a
+      command never tried is predicted from the trend of its neighbours, not copied from them.
+      Before any prototype is stored every prediction is 0.5, so all candidates tie.
 
     Stateless: the state is ``None``.
     """
@@ -42,12 +45,14 @@ class Prototype(Predictor):
         k: int = 3,
         every: int = 1,
         rate: float = 0.5,
+        ridge: float | None = None,
     ) -> None:
         super().__init__(agents, in_dim, out_dim, rng, device)
         self.capacity = checks.integer("capacity", capacity, 1)
         self.k = checks.integer("k", k, 1)
         self.every = checks.integer("every", every, 1)
         self.rate = checks.number("rate", rate, 0.0, 1.0)
+        self.ridge = None if ridge is None else checks.number("ridge", ridge, 0.0, open_low=True)
         self.inputs = torch.zeros(agents, self.capacity, in_dim, device=self.device)
         self.targets = torch.full((agents, self.capacity, out_dim), 0.5, device=self.device)
         self.count = 0  # prototypes stored: the same for every agent (one insertion per step)
@@ -66,7 +71,10 @@ class Prototype(Predictor):
         weight = weight / weight.sum(-1, keepdim=True)  # (A, N, k)
         agent = torch.arange(x.shape[0], device=x.device)[:, None, None]
         neighbours = self.targets[agent, index]  # (A, N, k, D_out)
-        return (weight[..., None] * neighbours).sum(-2), state
+        if self.ridge is None or index.shape[-1] < 2:
+            return (weight[..., None] * neighbours).sum(-2), state
+        offsets = self.inputs[agent, index] - x[:, :, None, :]  # (A, N, k, D_in)
+        return _local_linear(offsets, neighbours, weight, self.ridge), state
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
         prediction, _ = self.predict(x[:, None], state)
@@ -97,3 +105,22 @@ class Prototype(Predictor):
     def load_state_dict(self, state: dict) -> None:
         self.inputs, self.targets = state["inputs"].clone(), state["targets"].clone()
         self.count, self.steps = state["count"], state["steps"]
+
+
+def _local_linear(offsets: Tensor, targets: Tensor, weight: Tensor, ridge: float) -> Tensor:
+    """Weighted ridge fit ``y ≈ b + β·(x_j − x)`` over the neighbours; returns ``b (A, N, D_out)``.
+
+    ``offsets (A, N, k, D_in)`` are the neighbours' inputs minus the query, so the intercept
+    ``b`` is the prediction at the query. Only the slopes are penalised: with few or
+    clustered neighbours the fit falls back to their weighted mean.
+    """
+    ones = torch.ones_like(offsets[..., :1])
+    design = torch.cat([ones, offsets], dim=-1)  # (A, N, k, 1 + D_in)
+    weighted = design * weight[..., None]
+    gram = weighted.transpose(-1, -2) @ design  # (A, N, 1 + D_in, 1 + D_in)
+    penalty = torch.full((design.shape[-1],), ridge, device=design.device)
+    penalty[0] = 1e-9  # intercept: unpenalised (tiny jitter keeps the system definite)
+    gram = gram + torch.diag(penalty)
+    rhs = weighted.transpose(-1, -2) @ targets  # (A, N, 1 + D_in, D_out)
+    factor, _ = torch.linalg.cholesky_ex(gram)
+    return torch.cholesky_solve(rhs, factor)[..., 0, :]
