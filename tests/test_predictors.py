@@ -358,31 +358,6 @@ def test_state_dict_is_a_snapshot():
 
 
 @pytest.mark.parametrize("optimizer", list(STATEFUL_OPTIMIZERS))
-def test_elman_stateful_optimizer_round_trip_through_file(optimizer, tmp_path):
-    check_round_trip(
-        "elman", {"optimizer": STATEFUL_OPTIMIZERS[optimizer]}, through_file=True, tmp_path=tmp_path
-    )
-
-
-def test_state_dict_is_a_snapshot():
-    """A state dict taken, then the predictor trained on: the dict must not move with it."""
-    for name in ("prototype", "last_value", "elman"):
-        predictor, state = trained(name, 4)
-        saved = predictor.state_dict()
-        frozen = copy.deepcopy(saved)
-        xs, ys = data(5, 2, 4, seed=3)
-        run_learn(predictor, xs, ys, state)
-        assert_same(saved, frozen)
-
-
-BUG_LIVE_OPTIMIZER_STATE = (
-    "package bug: Elman.state_dict() returns the optimizer's live state tensors (momentum / Adam "
-    "buffers), so a saved dict moves on with training, and a predictor loaded from it shares "
-    "those buffers with the source"
-)
-
-
-@pytest.mark.parametrize("optimizer", list(STATEFUL_OPTIMIZERS))
 def test_elman_stateful_optimizer_state_dict_is_a_snapshot(optimizer):
     """A saved state dict does not move on with training (optimizer buffers are copied)."""
     predictor, state = trained("elman", 4, optimizer=STATEFUL_OPTIMIZERS[optimizer])
