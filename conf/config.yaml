@@ -17,6 +17,8 @@ steps: 1000          # time steps t of the run
 agents: 1            # independent agents A; agent i is seeded with seed + i (DESIGN.md §3)
 seed: 0              # seed of agent 0
 device: cpu          # cpu, cuda or cuda:<index>
+threads: 1           # torch CPU threads; the per-step tensors are small, so 1 is fastest up to a
+                     # few hundred agents and never fights a busy machine (null: torch's default)
 
 log:
   flush_every: 100   # steps between NaN checks / TensorBoard flushes (no host sync in between)
@@ -28,4 +30,7 @@ hydra:
     dir: multirun/${name}/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
+    name: selfdev_run
     chdir: false
+  help:
+    app_name: selfdev-run

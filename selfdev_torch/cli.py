@@ -144,4 +144,7 @@ def main(argv: list[str] | None = None) -> None:
     if not asks_info and args.config_dir is None and args.config_path is None:
         preflight(args.overrides, bool(args.multirun))
     sys.argv = [sys.argv[0], *argv]
-    task()
+    try:
+        task()
+    except BrokenPipeError:  # e.g. `selfdev-run --help | head`
+        sys.stderr.close()

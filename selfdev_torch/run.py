@@ -69,6 +69,9 @@ def build(cfg: DictConfig) -> tuple[Agent, Environment, torch.device]:
     seed = checks.integer("seed", cfg.get("seed"), 0)
     checks.integer("log.flush_every", OmegaConf.select(cfg, "log.flush_every"), 1)
     device = resolve_device(cfg.get("device"))
+    threads = cfg.get("threads")
+    if threads is not None:
+        torch.set_num_threads(checks.integer("threads", threads, 1))
     env = instantiate(cfg.env, "env")
     reward = instantiate(cfg.motivation.get("reward"), "motivation.reward")
     motivation = instantiate(cfg.motivation, "motivation", reward=reward)
