@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch
 
@@ -22,9 +22,9 @@ from selfdev_torch.types import ConfigError, State, Tensor
 class Devices(NamedTuple):
     """The three prediction devices of section 2.4, or one item for each (e.g. their states)."""
 
-    m: object
-    s: object
-    motiv: object
+    m: Any
+    s: Any
+    motiv: Any
 
 
 class CandidateGenerator:

@@ -54,11 +54,6 @@ class Agent:
         self.low, self.span = ranges[:, 0], ranges[:, 1] - ranges[:, 0]
         self.rng = rng.child("actuation")
 
-    def normalise(self, sm: Tensor) -> Tensor:
-        """``SM`` (or its first columns, ``M``) in environment units → ``[0, 1]``."""
-        d = sm.shape[-1]
-        return (sm - self.low[:d]) / self.span[:d]
-
     def normalise_sensory(self, s: Tensor) -> Tensor:
         return (s - self.low[DIM_M:]) / self.span[DIM_M:]
 

@@ -65,7 +65,7 @@ def _unknown_key(error: HydraException, overrides: list[str]) -> ConfigError:
         return ConfigError("command line", text)
     parent, _, _ = key.rpartition(".")
     base = _compose_plain([o for o in overrides if not o.lstrip("+~").startswith(key)])
-    node = OmegaConf.select(base, parent) if parent else base
+    node = OmegaConf.select(base, parent) if parent and base is not None else base
     if isinstance(node, DictConfig):
         allowed = ", ".join(str(k) for k in node if not str(k).startswith("_"))
         return ConfigError(key, f"no such key; allowed here: {allowed} (add a new key with +{key}=...)")
@@ -84,7 +84,7 @@ def _compose_plain(overrides: list[str]) -> DictConfig | None:
 def sweep_points(overrides: list[str]) -> list[list[str]]:
     """Override lists covering every value of every swept key (not the whole product)."""
     parsed = OverridesParser.create().parse_overrides(overrides)
-    fixed = [o.input_line for o in parsed if not o.is_sweep_override()]
+    fixed = [str(o.input_line) for o in parsed if not o.is_sweep_override()]
     sweeps = [(o, list(o.sweep_string_iterator())) for o in parsed if o.is_sweep_override()]
     first = [f"{o.get_key_element()}={values[0]}" for o, values in sweeps]
     points = [fixed + first]

@@ -120,7 +120,7 @@ def write_atomic(path: Path, write) -> None:
 
 
 def save_trajectory(path: Path, trajectory: dict[str, np.ndarray]) -> None:
-    write_atomic(path, lambda f: np.savez(f, **trajectory))
+    write_atomic(path, lambda f: np.savez(f, **trajectory))  # type: ignore[arg-type]
 
 
 def save_json(path: Path, data: dict[str, Any]) -> None:

@@ -40,6 +40,10 @@ class Environment(ABC):
         """
 
     @abstractmethod
+    def light(self) -> Tensor:
+        """The ground truth ``(light_pan, light_tilt)`` now, ``(A, 2)``, as ``step`` reports it."""
+
+    @abstractmethod
     def state_dict(self) -> dict[str, Tensor]: ...
 
     @abstractmethod
