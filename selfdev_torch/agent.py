@@ -53,6 +53,18 @@ class Agent:
         ranges = torch.cat([motor_ranges, sensory_ranges]).to(self.device)  # (6, 2)
         self.low, self.span = ranges[:, 0], ranges[:, 1] - ranges[:, 0]
         self.rng = rng.child("actuation")
+        needs_ensemble = motivation.predictability_from == "disagreement"
+        if needs_ensemble and not hasattr(self.predictors.s, "disagreement"):
+            message = "'disagreement' needs an ensemble Πs (predictor=ensemble or predictor@predictors.s=...)"
+            raise ConfigError("motivation.predictability_from", message)
+
+    def disagreement(self) -> dict[str, Tensor]:
+        """``disagreement_<device> (A,)`` of each ensemble device, from its last ``learn``."""
+        return {
+            f"disagreement_{name}": predictor.disagreement
+            for name, predictor in zip(Devices._fields, self.predictors, strict=True)
+            if hasattr(predictor, "disagreement")
+        }
 
     def normalise_sensory(self, s: Tensor) -> Tensor:
         return (s - self.low[DIM_M:]) / self.span[DIM_M:]
@@ -92,12 +104,16 @@ class Agent:
         """Takes ``S(t+1) (A, 4)``; returns ``Motiv(t+1)`` and the errors of Πs and Πmotiv.
 
         Πs learns ``SM(t) → S(t+1)`` (eq 13) and its error before the update is the ε of
-        eq 4; the motivation then computes ``Motiv(t+1)`` and Πmotiv learns ``SM(t) →
-        Motiv(t+1)`` (eq 14).
+        eq 4 (with ``predictability_from: disagreement``, its members' disagreement is used
+        instead); the motivation then computes ``Motiv(t+1)`` and Πmotiv learns
+        ``SM(t) → Motiv(t+1)`` (eq 14).
         """
         s_next = self.normalise_sensory(sensory)
         error_s, state_s = self.predictors.s.learn(self.sm, s_next, self.states.s)
-        motiv = self.motivation.update(self.sm, s_next, error_s)
+        uncertainty = error_s
+        if self.motivation.predictability_from == "disagreement":
+            uncertainty = self.predictors.s.disagreement
+        motiv = self.motivation.update(self.sm, s_next, uncertainty)
         error_motiv, state_motiv = self.predictors.motiv.learn(self.sm, motiv, self.states.motiv)
         self.states = self.states._replace(s=state_s, motiv=state_motiv)
         self.s, self.motiv, self.sm_previous = s_next, motiv, self.sm

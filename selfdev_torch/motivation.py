@@ -67,6 +67,9 @@ class Motivation:
         stability_window: T of eq 6, in steps.
         stability_scale: deviation (fraction of the range) at which σ reaches 0 (1: eq 6 as is).
         error_scale: Πs error at which P reaches 0 (1: eq 4 as is).
+        predictability_from: ``error`` (eq 4: Πs's prediction error) or ``disagreement``
+            (the spread of an ensemble Πs's members, an estimate of its error that needs no
+            outcome; beyond the paper).
     """
 
     def __init__(
@@ -77,6 +80,7 @@ class Motivation:
         stability_window: int = 10,
         stability_scale: float = 1.0,
         error_scale: float = 1.0,
+        predictability_from: str = "error",
     ) -> None:
         self.reward = reward
         self.familiarity_window = checks.integer("familiarity_window", familiarity_window, 1)
@@ -86,6 +90,9 @@ class Motivation:
         self.stability_window = checks.integer("stability_window", stability_window, 1)
         self.stability_scale = checks.number("stability_scale", stability_scale, 0.0, open_low=True)
         self.error_scale = checks.number("error_scale", error_scale, 0.0, open_low=True)
+        self.predictability_from = checks.choice(
+            "predictability_from", predictability_from, ("error", "disagreement")
+        )
 
     def reset(self, agents: int, sensory: Tensor) -> Tensor:
         """Empty windows; returns ``Motiv(0) (A, 6)``: P = 0, F = 0, σ = 1 (nothing seen yet)."""

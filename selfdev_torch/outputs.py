@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -53,16 +54,24 @@ class Recorder:
     step on a GPU.
     """
 
-    def __init__(self, agents: int, steps: int, device: torch.device, flush_every: int, writer=None):
-        self.steps, self.flush_every, self.writer = steps, flush_every, writer
-        self.arrays = np.zeros((len(TRAJECTORY_KEYS), agents, steps), dtype=np.float32)
-        self._buffer = torch.zeros(flush_every, len(TRAJECTORY_KEYS), agents, device=device)
+    def __init__(
+        self,
+        agents: int,
+        steps: int,
+        device: torch.device,
+        flush_every: int,
+        writer=None,
+        keys: Sequence[str] = TRAJECTORY_KEYS,
+    ):
+        self.steps, self.flush_every, self.writer, self.keys = steps, flush_every, writer, tuple(keys)
+        self.arrays = np.zeros((len(self.keys), agents, steps), dtype=np.float32)
+        self._buffer = torch.zeros(flush_every, len(self.keys), agents, device=device)
         self._start = 0  # first step held in the buffer
         self._held = 0
 
     def record(self, row: dict[str, Tensor]) -> None:
-        """One step's values, each ``(A,)``, keyed as :data:`TRAJECTORY_KEYS`."""
-        self._buffer[self._held] = torch.stack([row[k] for k in TRAJECTORY_KEYS])
+        """One step's values, each ``(A,)``, keyed as ``keys`` (others are ignored)."""
+        self._buffer[self._held] = torch.stack([row[k] for k in self.keys])
         self._held += 1
         if self._held == self.flush_every:
             self.flush()
@@ -71,26 +80,27 @@ class Recorder:
         if self._held == 0:
             return
         rows = self._buffer[: self._held].float().cpu().numpy()  # (n, K, A)
-        _check_finite(rows, self._start)
+        _check_finite(rows, self._start, self.keys)
         end = self._start + self._held
         self.arrays[:, :, self._start : end] = rows.transpose(1, 2, 0)
         if self.writer is not None:
             means = rows.mean(-1)  # (n, K)
-            for i, key in enumerate(TRAJECTORY_KEYS):
+            for i, key in enumerate(self.keys):
+                tag = TB_TAGS.get(key, key.replace("_", "/", 1))  # disagreement_s -> disagreement/s
                 for j in range(self._held):
-                    self.writer.add_scalar(TB_TAGS[key], means[j, i], self._start + j)
+                    self.writer.add_scalar(tag, means[j, i], self._start + j)
         self._start, self._held = end, 0
 
     def trajectory(self) -> dict[str, np.ndarray]:
-        return {key: self.arrays[i] for i, key in enumerate(TRAJECTORY_KEYS)}
+        return {key: self.arrays[i] for i, key in enumerate(self.keys)}
 
 
-def _check_finite(rows: np.ndarray, start: int) -> None:
+def _check_finite(rows: np.ndarray, start: int, keys: Sequence[str]) -> None:
     bad = np.argwhere(~np.isfinite(rows))
     if len(bad) == 0:
         return
     step, key, agent = bad[0]
-    name = TRAJECTORY_KEYS[key]
+    name = keys[key]
     source = _SOURCE.get(name, "a motivational variable" if name in MOTIVATION else "the environment")
     raise NonFiniteError(
         f"non-finite value ({rows[step, key, agent]}) in {name} ({source}) "

@@ -19,7 +19,7 @@ from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
 from selfdev_torch.outputs import Recorder, save_json, save_trajectory, summarise
 from selfdev_torch.rng import AgentRNG
-from selfdev_torch.types import MOTIVATION, MOTOR, SENSORY, ConfigError
+from selfdev_torch.types import MOTIVATION, MOTOR, SENSORY, TRAJECTORY_KEYS, ConfigError
 
 
 def resolve_device(value: Any) -> torch.device:
@@ -82,6 +82,8 @@ def build(cfg: DictConfig) -> tuple[Agent, Environment, torch.device]:
         agent = Agent(factories, motivation, actuation, env.motor_ranges, env.sensory_ranges, rng)
     except ConfigError as error:  # key "<device>.<argument>": name it as the user set it
         device_name, _, argument = error.key.partition(".")
+        if device_name not in Devices._fields:
+            raise
         own = OmegaConf.select(cfg, f"predictors.{device_name}") is not None
         prefix = f"predictors.{device_name}" if own else "predictor"
         raise ConfigError(f"{prefix}.{argument}", error.message) from None
@@ -109,22 +111,24 @@ def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
     writer = SummaryWriter(str(out_dir / "tb"))
     writer.add_text("config", _as_markdown(OmegaConf.to_yaml(cfg, resolve=True)), 0)
     steps = cfg.steps
-    recorder = Recorder(agent.agents, steps, device, cfg.log.flush_every, writer)
+    simulation = Simulation(agent, env, cfg.seed)
+    recorder = Recorder(agent.agents, steps, device, cfg.log.flush_every, writer, simulation.keys)
     start = time.perf_counter()
     try:
-        Simulation(agent, env, cfg.seed).run(steps, recorder)
+        simulation.run(steps, recorder)
         recorder.flush()
+        wall = time.perf_counter() - start
+        trajectory = recorder.trajectory()
+        metrics = {
+            "steps": steps,
+            "agents": agent.agents,
+            "wall_s": wall,
+            "agent_steps_per_s": agent.agents * steps / wall,
+            "final": summarise(trajectory),
+        }
+        log_hparams(writer, cfg, metrics)
     finally:
         writer.close()
-    wall = time.perf_counter() - start
-    trajectory = recorder.trajectory()
-    metrics = {
-        "steps": steps,
-        "agents": agent.agents,
-        "wall_s": wall,
-        "agent_steps_per_s": agent.agents * steps / wall,
-        "final": summarise(trajectory),
-    }
     save_trajectory(out_dir / "trajectory.npz", trajectory)
     save_json(out_dir / "metrics.json", metrics)
     return metrics
@@ -137,6 +141,11 @@ class Simulation:
         self.agent, self.env = agent, env
         self.rng = AgentRNG.for_population(seed, agent.agents, agent.device).child("environment")
         self.reset()
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The trajectory's arrays: DESIGN.md §6, then ``disagreement_*`` of ensemble devices."""
+        return TRAJECTORY_KEYS + tuple(self.agent.disagreement())
 
     def reset(self) -> None:
         a = self.agent
@@ -154,6 +163,7 @@ class Simulation:
         row.update(self.light)
         row.update(zip(MOTIVATION, self.motiv.unbind(-1), strict=True))
         row.update(reward=expected, error_m=error_m, error_s=self.error_s, error_motiv=self.error_motiv)
+        row.update(self.agent.disagreement())
         self.sensory, self.light = self.env.step(command)
         self.motiv, self.error_s, self.error_motiv = self.agent.observe(self.sensory)
         return row
@@ -170,6 +180,41 @@ class Simulation:
                 bar.set_postfix_str(f"{self.agent.agents * (t + 1) / (now - start):,.0f} agent-steps/s")
                 shown = now
         bar.close()
+
+
+def log_hparams(writer: Any, cfg: DictConfig, metrics: dict[str, Any]) -> None:
+    """The run's row in TensorBoard's HPARAMS tab, written into its own event folder.
+
+    Hyperparameters: the resolved config, flattened (:func:`flat_config`). Metrics:
+    ``final/<array>`` (metrics.json's ``final``) and ``agent_steps_per_s``, as scalars at step
+    ``steps``. (``SummaryWriter.add_hparams`` would write them into a sub-folder, a second run.)
+    """
+    from torch.utils.tensorboard.summary import hparams
+
+    values = {f"final/{key}": value for key, value in metrics["final"].items()}
+    values["agent_steps_per_s"] = metrics["agent_steps_per_s"]
+    events = writer._get_file_writer()
+    for summary in hparams(flat_config(cfg), values):  # experiment, session start, session end
+        events.add_summary(summary)
+    for tag, value in values.items():
+        writer.add_scalar(tag, value, metrics["steps"])
+
+
+def flat_config(cfg: DictConfig) -> dict[str, bool | int | float | str]:
+    """The resolved config as ``{"predictor.k": 3, ...}``; lists become strings, nulls are left out."""
+    flat: dict[str, bool | int | float | str] = {}
+
+    def visit(node: Any, key: str) -> None:
+        if isinstance(node, dict):
+            for name, value in node.items():
+                visit(value, f"{key}.{name}" if key else str(name))
+        elif isinstance(node, list):
+            flat[key] = str(node)
+        elif isinstance(node, bool | int | float | str):
+            flat[key] = node
+
+    visit(OmegaConf.to_container(cfg, resolve=True), "")
+    return flat
 
 
 def _as_markdown(text: str) -> str:

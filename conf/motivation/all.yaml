@@ -6,6 +6,7 @@ familiarity_bins: 4         # bins per normalised variable when a transition is 
 stability_window: 2          # T of eq 6: steps averaged for <s_i>_T (short: sigma then tells commands apart; 5+ tracks loosely)
 stability_scale: 1.0        # deviation (fraction of the variable's range) where sigma reaches 0
 error_scale: 1.0            # Pi_s error where P reaches 0
+predictability_from: error  # error (eq 4) or disagreement (spread of an ensemble Pi_s; beyond the paper)
 reward:
   _target_: selfdev_torch.reward.Reward
   #       P    F    s_idpan s_idtilt s_hpan s_htilt
