@@ -20,8 +20,9 @@ class Ensemble(Predictor):
     each ``learn`` it is in ``self.disagreement (A,)`` (on the input just learned, before the
     update), which the agent logs and a motivation may use (``predictability_from``);
     ``predict_with_disagreement`` gives it per candidate. The state is the tuple of the members'
-    states. Each member draws from its own child stream, so members differ but agents stay
-    independent.
+    states. Each member draws from its own child stream, so members initialised at random
+    (the neural ones) differ while agents stay independent; members that draw no random
+    numbers (prototype, rls, last_value) stay identical and never disagree.
 
     Args:
         member: the predictor class or partial (Hydra ``_partial_: true``) of every member.

@@ -90,7 +90,7 @@ class NeuralPredictor(Predictor):
             return self.cell(x, state)
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
-        self._inputs.append(x[:, None])
+        self._inputs.append(x[:, None].clone())  # a copy: the caller may reuse its buffer
         self._states.append(_detach(state))
         with torch.enable_grad():
             h = self._states[0]  # the state bptt - 1 steps before x (state itself when bptt = 1)

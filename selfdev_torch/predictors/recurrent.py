@@ -13,6 +13,16 @@ from selfdev_torch.predictors.neural import NeuralPredictor, linear, per_candida
 from selfdev_torch.types import State, Tensor
 
 
+def sigmoid(x: Tensor) -> Tensor:
+    """The logistic function as ``(1 + tanh(x / 2)) / 2``.
+
+    ``torch.sigmoid``'s vectorised CPU kernel can round an element differently depending on
+    where it sits in the tensor, which would make an agent's numbers depend on the population
+    size; ``tanh`` is computed elementwise, so agents stay bit-for-bit independent.
+    """
+    return 0.5 + 0.5 * torch.tanh(0.5 * x)
+
+
 class Recurrent(NeuralPredictor):
     """A one-layer recurrent network with ``gates`` blocks of ``hidden`` units and a readout."""
 
@@ -67,8 +77,8 @@ class GRU(Recurrent):
         gi, gh = self._gates(x, h)
         i_r, i_z, i_n = gi.chunk(3, -1)
         h_r, h_z, h_n = gh.chunk(3, -1)
-        r = torch.sigmoid(i_r + h_r)
-        z = torch.sigmoid(i_z + h_z)
+        r = sigmoid(i_r + h_r)
+        z = sigmoid(i_z + h_z)
         n = torch.tanh(i_n + r * h_n)
         return (1.0 - z) * n + z * h
 
@@ -86,5 +96,5 @@ class LSTM(Recurrent):
         h, c = (per_candidate(s, x.shape[1]) for s in state)
         gi, gh = self._gates(x, h)
         i, f, g, o = (gi + gh).chunk(4, -1)
-        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
-        return torch.sigmoid(o) * torch.tanh(c), c
+        c = sigmoid(f) * c + sigmoid(i) * torch.tanh(g)
+        return sigmoid(o) * torch.tanh(c), c
