@@ -26,9 +26,12 @@ log:
 hydra:
   run:
     dir: outputs/${name}/${now:%Y-%m-%d_%H-%M-%S}
-  sweep:
+  sweep:  # `-m`: a job's folder is named by its number and its overrides (hydra ones left out)
     dir: multirun/${name}/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  callbacks:
+    sweep_outputs:   # prints the sweep folder when a multirun ends
+      _target_: selfdev_torch.cli.SweepOutputs
   job:
     name: selfdev_run
     chdir: false

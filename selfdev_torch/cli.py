@@ -3,6 +3,10 @@
 Before Hydra creates a run folder, the preflight composes the config from the command line
 (each value of each swept key, for ``-m``), builds every part and checks every value, so a
 mistake ends with one line naming the key and what is allowed, exit status 2, and no files.
+For ``-m`` it also checks that the launcher can run the jobs (``hydra/launcher=...``).
+
+In a multirun a failed job does not stop the others: once all have run, each failure is
+reported in one line, and the exit status is the first one's (2: config, 3: NaN/inf).
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from __future__ import annotations
 import shutil
 import sys
 from pathlib import Path
+from typing import Any, ClassVar
 
 import hydra
 from hydra import compose, initialize_config_dir
@@ -17,6 +22,8 @@ from hydra._internal.utils import get_args_parser
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException, MissingConfigException, OverrideParseException
+from hydra.experimental.callback import Callback
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from selfdev_torch.types import ConfigError, NonFiniteError
@@ -31,19 +38,38 @@ def fail(message: str, status: int) -> None:
     sys.exit(status)
 
 
-def compose_config(overrides: list[str]) -> DictConfig:
-    """The config of the command line ``overrides``; Hydra's errors become a ConfigError."""
+def compose_config(overrides: list[str], with_hydra: bool = False) -> DictConfig:
+    """The config of the command line ``overrides``; Hydra's errors become a ConfigError.
+
+    ``with_hydra`` keeps the ``hydra`` node (the launcher and its settings).
+    """
     try:
         with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-            return compose("config", overrides=overrides)
+            return compose("config", overrides=overrides, return_hydra_config=with_hydra)
     except MissingConfigException as error:
-        options = ", ".join(error.options or [])
+        options = error.options or []
         first = str(error).splitlines()[0]
-        raise ConfigError(_group_of(first, overrides), f"no such option; allowed: {options}") from None
+        group = _group_of(first, overrides)
+        hint = _launcher_hint(group)
+        raise ConfigError(group, f"no such option; allowed: {', '.join(options)}{hint}") from None
     except OverrideParseException as error:
         raise ConfigError("command line", f"cannot parse: {str(error).splitlines()[0]}") from None
     except HydraException as error:
+        cause = error.__cause__
+        if str(error).startswith("Error merging override") and getattr(cause, "full_key", None):
+            # a typed key (e.g. hydra.launcher.n_jobs=x): the schema says what is wrong
+            raise ConfigError(cause.full_key, str(cause).splitlines()[0]) from None  # type: ignore[union-attr]
         raise _unknown_key(error, overrides) from None
+
+
+LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm")  # the sweep extra's Hydra plugins
+
+
+def _launcher_hint(group: str) -> str:
+    """Where the launchers that Hydra lacks come from."""
+    if group.startswith("hydra/launcher=") and group.partition("=")[2] in LAUNCHERS:
+        return " (the joblib and submitit launchers come with: pip install -e '.[sweep]')"
+    return ""
 
 
 def _group_of(message: str, overrides: list[str]) -> str:
@@ -64,21 +90,27 @@ def _unknown_key(error: HydraException, overrides: list[str]) -> ConfigError:
     if not key:
         return ConfigError("command line", text)
     parent, _, _ = key.rpartition(".")
-    base = _compose_plain([o for o in overrides if not o.lstrip("+~").startswith(key)])
+    with_hydra = key.startswith("hydra.")
+    base = _compose_plain([o for o in overrides if not o.lstrip("+~").startswith(key)], with_hydra)
     node = OmegaConf.select(base, parent) if parent and base is not None else base
     if isinstance(node, DictConfig):
         allowed = ", ".join(str(k) for k in node if not str(k).startswith("_"))
+        if parent == "hydra.launcher" and base is not None:
+            launcher = base.hydra.runtime.choices.get("hydra/launcher")
+            choose = ", ".join(f"hydra/launcher={name}" for name in LAUNCHERS)
+            allowed = allowed or f"none (launchers with settings: {choose})"
+            return ConfigError(key, f"no such key for hydra/launcher={launcher}; allowed: {allowed}")
         return ConfigError(key, f"no such key; allowed here: {allowed} (add a new key with +{key}=...)")
     return ConfigError(key, f"no such key{f' ({parent} is not set)' if parent else ''}")
 
 
-def _compose_plain(overrides: list[str]) -> DictConfig | None:
+def _compose_plain(overrides: list[str], with_hydra: bool = False) -> DictConfig | None:
     try:
         with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-            return compose("config", overrides=overrides)
+            return compose("config", overrides=overrides, return_hydra_config=with_hydra)
     except HydraException:
         with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-            return compose("config")
+            return compose("config", return_hydra_config=with_hydra)
 
 
 def sweep_points(overrides: list[str]) -> list[list[str]]:
@@ -103,28 +135,108 @@ def preflight(overrides: list[str], multirun: bool) -> None:
         points = sweep_points(overrides) if multirun else [overrides]
     except OverrideParseException as error:
         fail(f"command line: cannot parse: {str(error).splitlines()[0]}", EXIT_CONFIG)
-    for point in points:
-        try:
-            build(compose_config(point))
-        except ConfigError as error:
-            fail(str(error), EXIT_CONFIG)
+    try:
+        launcher = compose_config(points[0], with_hydra=True).hydra.launcher if multirun else None
+        remote = launcher is not None and check_launcher(launcher)
+        for point in points:
+            cfg = compose_config(point)
+            build(_on_this_machine(cfg) if remote else cfg)
+            if launcher is not None:
+                check_gpus(launcher, cfg)
+    except ConfigError as error:
+        fail(str(error), EXIT_CONFIG)
+
+
+def check_launcher(launcher: DictConfig) -> bool:
+    """Checks that ``hydra.launcher`` can start jobs here; True if they run on other machines."""
+    if not str(launcher.get("_target_")).endswith(".SlurmLauncher"):
+        return False
+    if shutil.which("srun") is None:
+        raise ConfigError(
+            "hydra/launcher",
+            "no SLURM on this machine (srun not found); submit from a cluster's login node, "
+            "or run the sweep here with hydra/launcher=joblib or submitit_local",
+        )
+    return True
+
+
+def check_gpus(launcher: DictConfig, cfg: DictConfig) -> None:
+    """A job on CUDA needs a GPU, and submitit_local hides them all unless asked for one."""
+    device = str(cfg.get("device"))
+    local = str(launcher.get("_target_")).endswith("submitit_launcher.LocalLauncher")
+    if local and device.startswith("cuda") and not launcher.get("gpus_per_node"):
+        raise ConfigError(
+            "device",
+            f"{device!r}: submitit_local jobs see no GPU unless asked: add hydra.launcher.gpus_per_node=1",
+        )
+
+
+def _on_this_machine(cfg: DictConfig) -> DictConfig:
+    """``cfg`` with a CUDA device replaced by the CPU, to check a SLURM job on the login node."""
+    import torch
+
+    try:
+        cuda = torch.device(cfg.get("device")).type == "cuda"
+    except (RuntimeError, TypeError):
+        return cfg  # build() names the wrong value
+    if cuda:
+        cfg = cfg.copy()
+        cfg.device = "cpu"
+    return cfg
+
+
+class JobFailed:
+    """A multirun job's one-line error, returned by the job and reported by :func:`main`.
+
+    Hydra would print a failed job's exception with lines of its own, so a job that fails
+    returns one of these instead, and the other jobs run on. Every one made or unpickled in
+    this process (joblib and submitit run jobs in others) is recorded in ``seen``.
+    """
+
+    seen: ClassVar[list[JobFailed]] = []
+
+    def __init__(self, message: str, status: int) -> None:
+        self.message, self.status = message, status
+        JobFailed.seen.append(self)
+
+    def __reduce__(self) -> tuple[type[JobFailed], tuple[str, int]]:
+        return JobFailed, (self.message, self.status)  # unpickling calls __init__: recorded
+
+
+class SweepOutputs(Callback):
+    """Prints the sweep folder once a multirun has ended (submitit jobs print into their logs)."""
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        print(f"sweep outputs: {config.hydra.sweep.dir}")
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF), config_name="config")
-def task(cfg: DictConfig) -> float:
-    """One Hydra job: one run in its own folder. Returns the final mean reward."""
+def task(cfg: DictConfig) -> float | JobFailed:
+    """One Hydra job: one run in its own folder.
+
+    Returns the final mean reward, or, for a failed job of a multirun, its :class:`JobFailed`.
+    """
     from selfdev_torch.run import run
 
-    out_dir = Path(HydraConfig.get().runtime.output_dir)
+    hydra_cfg = HydraConfig.get()
+    out_dir = Path(hydra_cfg.runtime.output_dir)
+    multirun = hydra_cfg.mode == RunMode.MULTIRUN
     try:
         metrics = run(cfg, out_dir)
     except ConfigError as error:
         _remove_run_folder(out_dir)
-        fail(str(error), EXIT_CONFIG)
+        return _failed(str(error), EXIT_CONFIG, multirun)
     except NonFiniteError as error:
-        fail(f"{error} (run folder kept for inspection: {out_dir})", EXIT_NONFINITE)
+        return _failed(f"{error} (run folder kept for inspection: {out_dir})", EXIT_NONFINITE, multirun)
     print(f"outputs: {out_dir}")
     return metrics["final"]["reward"]
+
+
+def _failed(message: str, status: int, multirun: bool) -> JobFailed:
+    """Ends a single run; a multirun job's failure is reported once all jobs have run."""
+    if not multirun:
+        fail(message, status)
+    return JobFailed(message, status)
 
 
 def _remove_run_folder(out_dir: Path) -> None:
@@ -144,7 +256,12 @@ def main(argv: list[str] | None = None) -> None:
     if not asks_info and args.config_dir is None and args.config_path is None:
         preflight(args.overrides, bool(args.multirun))
     sys.argv = [sys.argv[0], *argv]
+    JobFailed.seen.clear()
     try:
         task()
     except BrokenPipeError:  # e.g. `selfdev-run --help | head`
         sys.stderr.close()
+    if JobFailed.seen:  # failed jobs of a multirun, one line each; the first one's exit status
+        for job in JobFailed.seen:
+            sys.stderr.write(f"selfdev-run: error: {job.message}\n")
+        sys.exit(JobFailed.seen[0].status)
