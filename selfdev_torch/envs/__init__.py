@@ -1,6 +1,7 @@
 """Environments: the world the head looks at (DESIGN.md §4)."""
 
 from selfdev_torch.envs.base import Environment
+from selfdev_torch.envs.light_scene import LightScene
 from selfdev_torch.envs.sinusoidal_light import SinusoidalLight
 
-__all__ = ["Environment", "SinusoidalLight"]
+__all__ = ["Environment", "LightScene", "SinusoidalLight"]
