@@ -510,7 +510,7 @@ def plot(groups: list[Group], path: Path, smooth: int | None, yscale: str) -> No
         )
         legend_rows = (len(labels) + 3) // 4
         fig.tight_layout(rect=(0, 0, 1, 1 - (0.3 + 0.14 * legend_rows) / height))
-        write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=200))
+        write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=120))
         plt.close(fig)
 
 

@@ -1,0 +1,134 @@
+"""The paper's claims (sections 3.2–3.4 and 4) on the seeded full-length runs behind REPRODUCTION.md.
+
+Each preset runs at its own length (1000 steps for the simulation, 3000 for ``aibo``) for 8
+agents, seeds 0–7: the runs of ``scripts/plot_figures.py``'s defaults, whose numbers are in
+``docs/figures/measurements.json``. Every claim of :mod:`selfdev_torch.analysis` is asserted to
+have the verdict REPRODUCTION.md reports (:data:`EXPECTED`): a claim that starts or stops holding
+fails here, and the report must then be regenerated and its text revised.
+
+``tests/test_behaviour.py`` asserts the simulated behaviours on 4 agents in the default suite;
+this module adds the population of the figures, the paper's claims one by one, and section 4.
+Run with ``pytest -m slow`` (a few minutes on 2 cores).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from selfdev_torch import analysis
+from selfdev_torch.cli import compose_config
+from selfdev_torch.outputs import Recorder
+from selfdev_torch.run import Simulation, build
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "scripts"))
+import plot_figures  # noqa: E402
+
+pytestmark = pytest.mark.slow
+
+AGENTS, SEED = 8, 0
+
+# claim -> the verdict REPRODUCTION.md reports (False: the paper's claim does not hold in our runs)
+EXPECTED = {
+    "fig02_P_high_quickly": True,
+    "fig02_small_oscillations": True,
+    "fig03_explores_around_zero": True,
+    "fig04_F_rises": True,
+    "fig04_oscillations": True,
+    "fig05_high_then_low": False,
+    "fig05_covers_pan_range": False,
+    "fig06_head_stability_rapid": True,
+    "fig07_stops_near_start": True,
+    "fig08_tilt_before_pan": True,
+    "fig09_tracks_light": True,
+    "fig10_weighted_variables_high": True,
+    "fig10_plateau_while_P_F_rise": False,
+    "fig10_head_stability_lower": False,
+    "fig11_settles_and_moves_on": True,
+    "fig12_back_and_forth": True,
+    "fig13_map_of_maxima": True,
+    "fig13_concentrated_search": True,
+}
+PRESET = {
+    key: name for name, figures in plot_figures.FIGURES.items() for key in EXPECTED if key[:5] in figures
+}
+
+
+def run_preset(name: str) -> tuple[dict[str, np.ndarray], analysis.Scene]:
+    """The preset's run at its own length for AGENTS agents, in memory; and its scene."""
+    cfg = compose_config([f"experiment={name}", f"agents={AGENTS}", f"seed={SEED}"])
+    agent, env, device = build(cfg)
+    recorder = Recorder(AGENTS, cfg.steps, device, cfg.log.flush_every)
+    Simulation(agent, env, cfg.seed).run(cfg.steps, recorder, progress=False)
+    recorder.flush()
+    return recorder.trajectory(), plot_figures.scene_of(cfg)
+
+
+_RUNS: dict[str, tuple[dict[str, np.ndarray], analysis.Scene]] = {}
+
+
+def preset_run(name: str) -> tuple[dict[str, np.ndarray], analysis.Scene]:
+    if name not in _RUNS:
+        _RUNS[name] = run_preset(name)
+    return _RUNS[name]
+
+
+def claims_of(name: str) -> dict[str, analysis.Claim]:
+    trajectory, scene = preset_run(name)
+    options = {"tolerance": plot_figures.TOLERANCE, **plot_figures.MAXIMA} if name == "aibo" else {}
+    return {c.key: c for c in analysis.claims(name, trajectory, scene, **options)}
+
+
+@pytest.mark.parametrize("key", list(EXPECTED))
+def test_claim_has_the_reported_verdict(key):
+    claim = claims_of(PRESET[key])[key]
+    numbers = json.dumps(claim.as_dict()["numbers"])
+    assert claim.holds == EXPECTED[key], f"{key}: {claim.criterion}\nmeasured: {numbers}"
+
+
+def test_every_claim_is_expected():
+    keys = {key for name in plot_figures.FIGURES for key in claims_of(name)}
+    assert keys == set(EXPECTED)
+
+
+def test_predictability_learns_then_keeps_exploring():
+    """Section 3.2: Πs's error falls below its early level; the population visits both sides."""
+    t, _ = preset_run("predictability")
+    late = slice(500, None)
+    assert t["error_s"][:, 20:50].mean() > 1.3 * t["error_s"][:, late].mean()
+    assert (t["h_pan"].max(1) > 20).sum() >= 3 and (t["h_pan"].min(1) < -20).sum() >= 3
+
+
+def test_familiarity_ends_against_a_head_limit():
+    """Section 3.3, the shortfall: each agent covers one side and most end at a head limit."""
+    claim = claims_of("familiarity")["fig05_covers_pan_range"]
+    assert claim.numbers["bins_visited_by_population"] == 1.0  # both sides, over the population
+    assert 0.45 < claim.numbers["bins_visited_mean"] < 0.7
+    assert claim.numbers["agents_ending_at_a_head_limit"] >= AGENTS // 2
+
+
+def test_light_scene_tracking_moves_on_to_other_maxima():
+    """Section 4: every agent settles on several local maxima, found within a degree on average."""
+    t, scene = preset_run("aibo")
+    for a in range(AGENTS):
+        found = analysis.find_maxima(t["light_pan"][a], t["light_tilt"][a], **plot_figures.MAXIMA)
+        match = analysis.match_maxima(found.positions, scene.maxima, plot_figures.TOLERANCE)
+        assert len(found) > 1 and found.switches >= 1, a
+        assert match.matched > 1 and np.nanmean(match.error) < 1.5, (a, match.as_dict())
+        assert (found.labels >= 0).mean() > 0.5  # the perceived light is settled most of the time
+
+
+def test_committed_measurements_agree():
+    """docs/figures/measurements.json, behind REPRODUCTION.md, reports these same verdicts."""
+    path = ROOT / "docs" / "figures" / "measurements.json"
+    if not path.is_file():
+        pytest.skip("docs/figures/measurements.json not generated")
+    reported = json.loads(path.read_text())
+    assert {key: claim["holds"] for key, claim in reported["claims"].items()} == EXPECTED
+    for name, info in reported["runs"].items():
+        assert info["agents"] == AGENTS and info["seed"] == SEED, name
