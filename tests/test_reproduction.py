@@ -126,8 +126,7 @@ def test_light_scene_tracking_moves_on_to_other_maxima():
 def test_committed_measurements_agree():
     """docs/figures/measurements.json, behind REPRODUCTION.md, reports these same verdicts."""
     path = ROOT / "docs" / "figures" / "measurements.json"
-    if not path.is_file():
-        pytest.skip("docs/figures/measurements.json not generated")
+    assert path.is_file(), "docs/figures/measurements.json is committed; regenerate it with plot_figures.py"
     reported = json.loads(path.read_text())
     assert {key: claim["holds"] for key, claim in reported["claims"].items()} == EXPECTED
     for name, info in reported["runs"].items():
