@@ -50,22 +50,20 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=300, help="timed steps per configuration")
     parser.add_argument("--warmup", type=int, default=20, help="untimed steps before timing")
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (config default: 1)")
     parser.add_argument("--override", nargs="*", default=[], help="extra Hydra overrides")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = parser.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    overrides = PAPER_LOOP + args.override
-    print(
-        f"loop: {' '.join(overrides)} | device {args.device} | torch {torch.__version__}, "
-        f"{torch.get_num_threads()} threads"
-    )
+    overrides = PAPER_LOOP + args.override + ([f"threads={args.threads}"] if args.threads else [])
+    print(f"loop: {' '.join(overrides)} | device {args.device} | torch {torch.__version__}")
     results = {}
     for agents in args.agents:
         rate = measure(overrides, agents, args.steps, args.warmup, args.device)
         results[agents] = rate
-        print(f"agents={agents:5d}: {rate:12,.0f} agent-steps/s  ({rate / agents:8,.1f} steps/s)")
+        print(
+            f"agents={agents:5d}: {rate:12,.0f} agent-steps/s  ({rate / agents:8,.1f} steps/s, "
+            f"{torch.get_num_threads()} threads)"
+        )
     if args.json:
         args.json.write_text(
             json.dumps(
