@@ -66,31 +66,40 @@ class Prototype(Predictor):
     def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         if self.count == 0:
             return torch.full((*x.shape[:2], self.out_dim), 0.5, device=x.device), state
-        distance, index = self._nearest(x)
+        return self._combine(x, *self._nearest(x)), state
+
+    def _combine(self, x: Tensor, distance: Tensor, index: Tensor) -> Tensor:
+        """The prediction at ``x (A, N, D_in)`` from its k nearest prototypes ``(A, N, k)``."""
         weight = 1.0 / (distance + 1e-6)
         weight = weight / weight.sum(-1, keepdim=True)  # (A, N, k)
         agent = torch.arange(x.shape[0], device=x.device)[:, None, None]
         neighbours = self.targets[agent, index]  # (A, N, k, D_out)
         if self.ridge is None or index.shape[-1] < 2:
-            return (weight[..., None] * neighbours).sum(-2), state
+            return (weight[..., None] * neighbours).sum(-2)
         offsets = self.inputs[agent, index] - x[:, :, None, :]  # (A, N, k, D_in)
-        return _local_linear(offsets, neighbours, weight, self.ridge), state
+        return _local_linear(offsets, neighbours, weight, self.ridge)
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
-        prediction, _ = self.predict(x[:, None], state)
-        error = mean_abs_error(prediction[:, 0], target)
         agent = torch.arange(x.shape[0], device=x.device)
+        nearest = None  # the nearest prototype of each agent; one search serves both uses
+        if self.count == 0:
+            prediction = torch.full_like(target, 0.5)
+        else:
+            distance, index = self._nearest(x[:, None])
+            prediction = self._combine(x[:, None], distance, index)[:, 0]
+            nearest = index[:, 0, 0]
+        error = mean_abs_error(prediction, target)
         if self.steps % self.every == 0:
             if self.count < self.capacity:
                 slot = torch.full_like(agent, self.count)
                 self.count += 1
-            else:
-                slot = self._nearest(x[:, None])[1][:, 0, 0]
+            else:  # full, so not empty: the nearest prototype exists
+                assert nearest is not None
+                slot = nearest
             self.inputs[agent, slot] = x
             self.targets[agent, slot] = target
-        elif self.count > 0:
-            slot = self._nearest(x[:, None])[1][:, 0, 0]
-            self.targets[agent, slot] += self.rate * (target - self.targets[agent, slot])
+        elif nearest is not None:
+            self.targets[agent, nearest] += self.rate * (target - self.targets[agent, nearest])
         self.steps += 1
         return error, state
 
