@@ -37,3 +37,14 @@ hydra:
     chdir: false
   help:
     app_name: selfdev-run
+    header: |
+      selfdev-run: self-developing agents driven by predictability, familiarity and stability
+      (Kaplan & Oudeyer, "Motivational principles for visual know-how development").
+
+        selfdev-run experiment=light_stability agents=8     # a preset: the head tracks the light
+        selfdev-run predictor=elman predictor@predictors.motiv=prototype
+        selfdev-run -m seed=0,1,2 hydra/launcher=joblib     # a sweep
+        selfdev-run --cfg job                               # the composed config
+
+      Outputs go to outputs/<name>/<date_time>/: trajectory.npz, metrics.json, tb/ (TensorBoard).
+      A wrong value ends with one line naming the key; see README.md.
