@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from selfdev_torch.cli import CONF
+from selfdev_torch.config import CONF
 from selfdev_torch.types import ConfigError
 
 DEVICES = ("m", "s", "motiv")

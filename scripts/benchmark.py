@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from selfdev_torch.cli import compose_config
+from selfdev_torch.config import compose_config
 from selfdev_torch.outputs import Recorder
 from selfdev_torch.run import Simulation, build
 

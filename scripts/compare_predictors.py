@@ -87,7 +87,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 
-from selfdev_torch.cli import compose_config, sweep_points
+from selfdev_torch.config import compose_config, sweep_points
 from selfdev_torch.outputs import write_atomic
 from selfdev_torch.types import MOTIVATION, ConfigError, NonFiniteError
 

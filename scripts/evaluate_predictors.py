@@ -71,7 +71,7 @@ from _comparison import (
 )
 from omegaconf import DictConfig, OmegaConf
 
-from selfdev_torch.cli import compose_config
+from selfdev_torch.config import compose_config
 from selfdev_torch.outputs import write_atomic
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.run import instantiate, resolve_device

@@ -130,7 +130,7 @@ def load_run(folder: Path) -> Run:
 
 def run_preset(name: str, folder: Path, agents: int, seed: int, steps: int | None) -> Run:
     """Runs preset ``name`` in-process into ``folder`` (emptied first), written as the app would."""
-    from selfdev_torch.cli import compose_config
+    from selfdev_torch.config import compose_config
     from selfdev_torch.run import run
 
     overrides = [f"experiment={name}", f"agents={agents}", f"seed={seed}"]
@@ -148,7 +148,7 @@ def run_preset(name: str, folder: Path, agents: int, seed: int, steps: int | Non
 
 def preset_composes(name: str) -> bool:
     """Whether ``experiment=<name>`` exists and composes (the aibo preset may be absent)."""
-    from selfdev_torch.cli import compose_config
+    from selfdev_torch.config import compose_config
     from selfdev_torch.types import ConfigError
 
     try:

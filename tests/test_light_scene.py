@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from selfdev_torch.cli import compose_config
+from selfdev_torch.config import compose_config
 from selfdev_torch.envs import LightScene
 from selfdev_torch.outputs import Recorder
 from selfdev_torch.rng import AgentRNG

@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 from torch import nn
 from torch.testing import assert_close
 
-from selfdev_torch.cli import compose_config
+from selfdev_torch.config import compose_config
 from selfdev_torch.predictors import (
     GRU,
     LSTM,

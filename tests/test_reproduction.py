@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from selfdev_torch import analysis
-from selfdev_torch.cli import compose_config
+from selfdev_torch.config import compose_config
 from selfdev_torch.outputs import Recorder
 from selfdev_torch.run import Simulation, build
 
