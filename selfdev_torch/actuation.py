@@ -50,8 +50,8 @@ class GridCandidates(CandidateGenerator):
         self.grid = torch.stack([pan.flatten(), tilt.flatten()], dim=-1)  # (N, 2)
 
     def generate(self, agents: int, rng: AgentRNG) -> Tensor:
-        grid = self.grid.to(rng.device)
-        return grid.expand(agents, *grid.shape)
+        self.grid = self.grid.to(rng.device)  # once: later calls find it there
+        return self.grid.expand(agents, *self.grid.shape)
 
 
 class RandomCandidates(CandidateGenerator):
