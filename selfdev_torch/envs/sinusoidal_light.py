@@ -71,6 +71,7 @@ class SinusoidalLight(Environment):
         self.motor_ranges = torch.tensor(motor)
         self._phase = torch.zeros(0)
         self._head = torch.zeros(0, 2)
+        self._limits_to(torch.device("cpu"))
 
     def light(self) -> Tensor:
         """``(light_pan, light_tilt)`` at the current phase, eqs 16–17; shape ``(A, 2)``."""
@@ -90,15 +91,19 @@ class SinusoidalLight(Environment):
         else:
             self._phase = torch.full((agents,), self.initial_phase, device=device)
         self._head = torch.tensor(self.initial_head, device=device).expand(agents, 2).clone()
+        self._limits_to(device)
         return self.perceive()
+
+    def _limits_to(self, device: torch.device) -> None:
+        """The head limits as tensors on the run's device, made once rather than every step."""
+        self._head_low = torch.tensor([self.pan_limits[0], self.tilt_limits[0]], device=device)
+        self._head_high = torch.tensor([self.pan_limits[1], self.tilt_limits[1]], device=device)
 
     def step(self, command: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
         """Move the head (eqs 21–23) and the light (eq 18); returns ``S(t+1)``."""
         command = torch.minimum(torch.maximum(command, self.motor_ranges[:, 0]), self.motor_ranges[:, 1])
         goal = self._head + command  # g(t+1), eqs 21-22
-        low = torch.tensor([self.pan_limits[0], self.tilt_limits[0]], device=goal.device)
-        high = torch.tensor([self.pan_limits[1], self.tilt_limits[1]], device=goal.device)
-        self._head = torch.minimum(torch.maximum(goal, low), high)  # eq 23
+        self._head = torch.minimum(torch.maximum(goal, self._head_low), self._head_high)  # eq 23
         self._phase = self._phase + self.delta  # eq 18
         light = self.light()
         return self.perceive(), {"light_pan": light[:, 0], "light_tilt": light[:, 1]}
@@ -109,3 +114,4 @@ class SinusoidalLight(Environment):
     def load_state_dict(self, state: dict[str, Tensor]) -> None:
         self._phase = state["phase"].clone()
         self._head = state["head"].clone()
+        self._limits_to(self._head.device)
