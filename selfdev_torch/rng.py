@@ -34,6 +34,16 @@ def _mix32(x: Tensor) -> Tensor:
     return x ^ (x >> 16)
 
 
+def _mix32_int(x: int) -> int:
+    """:func:`_mix32` of a Python int (no tensor, so no host-to-device copy per draw)."""
+    x &= _MASK32
+    x ^= x >> 16
+    x = (x * 0x7FEB352D) & _MASK32
+    x ^= x >> 15
+    x = (x * 0x846CA68B) & _MASK32
+    return x ^ (x >> 16)
+
+
 class AgentRNG:
     """Independent random streams for ``A`` agents, keyed by their seeds ``seeds (A,)``."""
 
@@ -65,7 +75,7 @@ class AgentRNG:
         """Uniform 32-bit integers ``(A, *shape)`` as int64; advances the stream by one draw."""
         count = math.prod(shape)
         index = torch.arange(count, device=self.device, dtype=torch.int64)
-        draw = _mix32(self._key ^ _mix32(torch.tensor(self._counter, device=self.device)))
+        draw = _mix32(self._key ^ _mix32_int(self._counter))
         self._counter += 1
         out = _mix32(_mix32(draw[:, None] ^ index[None, :]) ^ self._key[:, None])
         return out.reshape(self.agents, *shape)
