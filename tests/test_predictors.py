@@ -7,6 +7,7 @@ from functools import partial
 
 import pytest
 import torch
+from predictor_helpers import assert_same, run_learn  # tests/predictor_helpers.py
 from torch import nn
 from torch.testing import assert_close
 
@@ -39,31 +40,6 @@ def sinusoid(steps: int, out_dim: int, delta: float = 0.37) -> tuple[torch.Tenso
     x = 0.5 + 0.4 * torch.sin(phase[:-1, None] + torch.arange(IN_DIM))
     y = 0.5 + 0.4 * torch.sin(phase[1:, None] + 0.7 * torch.arange(out_dim))
     return x[:, None], y[:, None]  # (steps, 1, D)
-
-
-def run_learn(predictor, xs: torch.Tensor, ys: torch.Tensor, state=None):
-    state = predictor.initial_state(xs.shape[1]) if state is None else state
-    errors = []
-    for x, y in zip(xs, ys, strict=True):
-        error, state = predictor.learn(x, y, state)
-        errors.append(error)
-    return torch.stack(errors), state
-
-
-def assert_same(a, b):
-    """Nested dicts/lists/tensors equal exactly."""
-    if isinstance(a, torch.Tensor):
-        assert isinstance(b, torch.Tensor) and a.shape == b.shape and torch.equal(a, b)
-    elif isinstance(a, dict):
-        assert a.keys() == b.keys()
-        for key in a:
-            assert_same(a[key], b[key])
-    elif isinstance(a, list | tuple):
-        assert len(a) == len(b)
-        for x, y in zip(a, b, strict=True):
-            assert_same(x, y)
-    else:
-        assert a == b
 
 
 # --------------------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ import hydra
 import pytest
 import torch
 from omegaconf import OmegaConf
+from predictor_helpers import assert_same, run_learn  # tests/predictor_helpers.py
 from torch import nn
 from torch.testing import assert_close
 
@@ -79,31 +80,6 @@ def linear_map(steps: int, agents: int, out_dim: int, seed: int = 0) -> tuple[to
     weight = 0.3 * (torch.rand(agents, IN_DIM, out_dim, generator=g) - 0.5)
     bias = 0.4 + 0.2 * torch.rand(agents, out_dim, generator=g)
     return xs, torch.einsum("tai,aio->tao", xs, weight) + bias
-
-
-def run_learn(predictor, xs: torch.Tensor, ys: torch.Tensor, state=None):
-    state = predictor.initial_state(xs.shape[1]) if state is None else state
-    errors = []
-    for x, y in zip(xs, ys, strict=True):
-        error, state = predictor.learn(x, y, state)
-        errors.append(error)
-    return torch.stack(errors), state
-
-
-def assert_same(a, b):
-    """Nested dicts/lists/tuples/tensors equal exactly."""
-    if isinstance(a, torch.Tensor):
-        assert isinstance(b, torch.Tensor) and a.shape == b.shape and torch.equal(a, b)
-    elif isinstance(a, dict):
-        assert a.keys() == b.keys()
-        for key in a:
-            assert_same(a[key], b[key])
-    elif isinstance(a, list | tuple):
-        assert isinstance(b, list | tuple) and len(a) == len(b)
-        for x, y in zip(a, b, strict=True):
-            assert_same(x, y)
-    else:
-        assert a == b
 
 
 def tmap(f, state):
