@@ -29,3 +29,23 @@ def assert_same(a, b):
             assert_same(x, y)
     else:
         assert a == b
+
+
+def check_round_trip(source, state, target, xs, ys, tmp_path=None) -> None:
+    """Load ``source``'s state dict into ``target`` (through a file if ``tmp_path``); both must then
+    predict and learn identically on the pairs ``xs -> ys``."""
+    saved = source.state_dict()
+    if tmp_path is not None:
+        torch.save(saved, tmp_path / "predictor.pt")
+        saved = torch.load(tmp_path / "predictor.pt", weights_only=False)
+    target.load_state_dict(saved)
+    assert_same(target.state_dict(), source.state_dict())
+    state_t = state
+    for x, y in zip(xs, ys, strict=True):
+        query = torch.rand(x.shape[0], 3, source.in_dim)
+        assert torch.equal(source.predict(query, state)[0], target.predict(query, state_t)[0])
+        error_s, state = source.learn(x, y, state)
+        error_t, state_t = target.learn(x, y, state_t)
+        assert torch.equal(error_s, error_t)
+        assert_same(state_t, state)
+    assert_same(target.state_dict(), source.state_dict())

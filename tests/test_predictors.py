@@ -7,7 +7,8 @@ from functools import partial
 
 import pytest
 import torch
-from predictor_helpers import assert_same, run_learn  # tests/predictor_helpers.py
+from predictor_helpers import assert_same, run_learn
+from predictor_helpers import check_round_trip as round_trip  # tests/predictor_helpers.py
 from torch import nn
 from torch.testing import assert_close
 
@@ -294,20 +295,8 @@ def check_round_trip(name: str, kwargs: dict, through_file: bool, tmp_path=None)
     predict and learn identically."""
     source, state = trained(name, 6, seed=0, **kwargs)
     target = build(CLASSES[name], 6, seed=9, agents=2, **kwargs)
-    saved = source.state_dict()
-    if through_file:
-        torch.save(saved, tmp_path / "predictor.pt")
-        saved = torch.load(tmp_path / "predictor.pt", weights_only=False)
-    target.load_state_dict(saved)
-    assert_same(target.state_dict(), source.state_dict())
     xs, ys = data(5, 2, 6, seed=7)
-    state_t = state
-    for x, y in zip(xs, ys, strict=True):
-        query = torch.rand(2, 3, IN_DIM)
-        assert torch.equal(source.predict(query, state)[0], target.predict(query, state_t)[0])
-        error_s, state = source.learn(x, y, state)
-        error_t, state_t = target.learn(x, y, state_t)
-        assert torch.equal(error_s, error_t)
+    round_trip(source, state, target, xs, ys, tmp_path if through_file else None)
 
 
 @pytest.mark.parametrize("name", list(CLASSES))

@@ -15,7 +15,7 @@ import hydra
 import pytest
 import torch
 from omegaconf import OmegaConf
-from predictor_helpers import assert_same, run_learn  # tests/predictor_helpers.py
+from predictor_helpers import assert_same, check_round_trip, run_learn  # tests/predictor_helpers.py
 from torch import nn
 from torch.testing import assert_close
 
@@ -606,22 +606,8 @@ def test_state_dict_round_trip(name, through_file, tmp_path):
     source, state = trained(name, 6, seed=0)
     cls, kwargs = CASES[name]
     target = build(cls, 6, seed=9, agents=2, **kwargs)
-    saved = source.state_dict()
-    if through_file:
-        torch.save(saved, tmp_path / "predictor.pt")
-        saved = torch.load(tmp_path / "predictor.pt", weights_only=False)
-    target.load_state_dict(saved)
-    assert_same(target.state_dict(), source.state_dict())
     xs, ys = data(5, 2, 6, seed=7)
-    state_t = state
-    for x, y in zip(xs, ys, strict=True):
-        query = torch.rand(2, 3, IN_DIM)
-        assert torch.equal(source.predict(query, state)[0], target.predict(query, state_t)[0])
-        error_s, state = source.learn(x, y, state)
-        error_t, state_t = target.learn(x, y, state_t)
-        assert torch.equal(error_s, error_t)
-        assert_same(state_t, state)
-    assert_same(target.state_dict(), source.state_dict())
+    check_round_trip(source, state, target, xs, ys, tmp_path if through_file else None)
 
 
 @pytest.mark.parametrize("cls", [Elman, GRU, LSTM], ids=["elman", "gru", "lstm"])
