@@ -71,6 +71,11 @@ class Actuation:
         epsilon: probability of choosing a random candidate instead of the best (0: the paper).
         tie_tolerance: candidates within this of the best reward count as tied; ties are
             broken at random, which is what lets untrained predictors explore.
+        reachable: clip each candidate to the move the head can still make from where it is
+            (the agent gives the bounds), so that every command pushing into a head limit
+            becomes the one move that stops at the limit. The paper leaves open whether the
+            actuation knows the limits; it knows them here through the declared range of
+            ``h``, which is the head's range.
     """
 
     def __init__(
@@ -80,12 +85,14 @@ class Actuation:
         generator: Callable[[int], CandidateGenerator] = GridCandidates,
         epsilon: float = 0.0,
         tie_tolerance: float = 1e-6,
+        reachable: bool = False,
     ) -> None:
         self.candidates = checks.integer("candidates", candidates, 1)
         self.horizon = checks.integer("horizon", horizon, 1)
         self.generator = generator(self.candidates)
         self.epsilon = checks.number("epsilon", epsilon, 0.0, 1.0)
         self.tie_tolerance = checks.number("tie_tolerance", tie_tolerance, 0.0)
+        self.reachable = checks.boolean("reachable", reachable)
 
     def act(
         self,
@@ -95,9 +102,17 @@ class Actuation:
         states: Devices,
         reward: Reward,
         rng: AgentRNG,
+        bounds: tuple[Tensor, Tensor] | None = None,
     ) -> tuple[Tensor, Tensor]:
-        """``S(t) (A, 4)``, ``Motiv(t) (A, 6)`` → normalised ``M(t) (A, 2)`` and its ``R (A,)``."""
+        """``S(t) (A, 4)``, ``Motiv(t) (A, 6)`` → normalised ``M(t) (A, 2)`` and its ``R (A,)``.
+
+        ``bounds``: the lowest and highest normalised command ``(A, 2)`` each that keeps the
+        head within its limits; used when ``reachable``.
+        """
         commands = self.generator.generate(sensory.shape[0], rng)  # (A, N, 2)
+        if self.reachable and bounds is not None:
+            low, high = bounds
+            commands = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
         returns = self.anticipate(commands, sensory, motiv, predictors, states, reward)
         choice = self.select(returns, rng)
         agent = torch.arange(sensory.shape[0], device=sensory.device)

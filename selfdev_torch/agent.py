@@ -77,6 +77,14 @@ class Agent:
         self.sm_previous: Tensor | None = None
         return self.motiv
 
+    def reach(self) -> tuple[Tensor, Tensor]:
+        """The normalised commands ``(A, 2)`` that move the head exactly onto its lower and upper
+        limits from where it is now: ``S``'s ``h`` is normalised by the head's range, so the
+        limits are ``h = 0`` and ``h = 1``, a move of ``−h`` or ``1 − h`` of that range."""
+        head = self.s[:, 2:]
+        span_h, low_m, span_m = self.span[DIM_M + 2 :], self.low[:DIM_M], self.span[:DIM_M]
+        return (-head * span_h - low_m) / span_m, ((1.0 - head) * span_h - low_m) / span_m
+
     def act(self) -> tuple[Tensor, Tensor, Tensor]:
         """Chooses ``M(t)``; returns it in environment units ``(A, 2)``, its expected reward
         ``R (A,)`` and Πm's error on it ``(A,)`` (1 at ``t = 0``, before any prediction).
@@ -89,8 +97,9 @@ class Agent:
         if self.sm_previous is not None:
             _, advanced = self.predictors.m.predict(self.sm_previous[:, None], states.m)
             states = states._replace(m=_squeeze(advanced))
+        bounds = self.reach() if self.actuation.reachable else None
         command, expected = self.actuation.act(
-            self.s, self.motiv, self.predictors, states, self.motivation.reward, self.rng
+            self.s, self.motiv, self.predictors, states, self.motivation.reward, self.rng, bounds
         )
         if self.sm_previous is None:
             error_m = torch.ones(self.agents, device=self.device)

@@ -65,3 +65,10 @@ def choice(key: str, value: Any, allowed: Sequence[str]) -> str:
     if value not in allowed:
         raise ConfigError(key, f"must be one of {', '.join(allowed)}; got {value!r}")
     return str(value)
+
+
+def boolean(key: str, value: Any) -> bool:
+    """``true`` or ``false`` (not 0/1, not a string)."""
+    if not isinstance(value, bool):
+        raise ConfigError(key, f"must be true or false, got {value!r}")
+    return value

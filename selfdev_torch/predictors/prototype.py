@@ -46,6 +46,7 @@ class Prototype(Predictor):
         every: int = 1,
         rate: float = 0.5,
         ridge: float | None = None,
+        replace: str = "nearest",
     ) -> None:
         super().__init__(agents, in_dim, out_dim, rng, device)
         self.capacity = checks.integer("capacity", capacity, 1)
@@ -55,7 +56,9 @@ class Prototype(Predictor):
         self.ridge = None if ridge is None else checks.number("ridge", ridge, 0.0, open_low=True)
         self.inputs = torch.zeros(agents, self.capacity, in_dim, device=self.device)
         self.targets = torch.full((agents, self.capacity, out_dim), 0.5, device=self.device)
+        self.replace = checks.choice("replace", replace, ("nearest", "oldest"))
         self.count = 0  # prototypes stored: the same for every agent (one insertion per step)
+        self.inserted = 0  # insertions so far; with replace=oldest, the next slot is inserted % capacity
         self.steps = 0
 
     def _nearest(self, x: Tensor) -> tuple[Tensor, Tensor]:
@@ -90,12 +93,13 @@ class Prototype(Predictor):
             nearest = index[:, 0, 0]
         error = mean_abs_error(prediction, target)
         if self.steps % self.every == 0:
-            if self.count < self.capacity:
-                slot = torch.full_like(agent, self.count)
-                self.count += 1
+            if self.count < self.capacity or self.replace == "oldest":
+                slot = torch.full_like(agent, self.inserted % self.capacity)
+                self.count = min(self.count + 1, self.capacity)
             else:  # full, so not empty: the nearest prototype exists
                 assert nearest is not None
                 slot = nearest
+            self.inserted += 1
             self.inputs[agent, slot] = x
             self.targets[agent, slot] = target
         elif nearest is not None:
@@ -108,12 +112,13 @@ class Prototype(Predictor):
             "inputs": self.inputs.clone(),
             "targets": self.targets.clone(),
             "count": self.count,
+            "inserted": self.inserted,
             "steps": self.steps,
         }
 
     def load_state_dict(self, state: dict) -> None:
         self.inputs, self.targets = state["inputs"].clone(), state["targets"].clone()
-        self.count, self.steps = state["count"], state["steps"]
+        self.count, self.inserted, self.steps = state["count"], state["inserted"], state["steps"]
 
 
 def _local_linear(offsets: Tensor, targets: Tensor, weight: Tensor, ridge: float) -> Tensor:
