@@ -1,7 +1,9 @@
 """The paper's simulation claims (sections 3.2–3.4), asserted on seeded runs of the presets.
 
 Each preset runs 1000 steps for 4 agents (seeds 0–3) with its default config: these are the
-runs behind the figures, so a change that breaks a behaviour fails here.
+runs behind the figures, so a change that breaks a behaviour fails here. The paper's claims of
+the registry (:mod:`selfdev_torch.experiments`) are asserted on these runs too: on 4 agents they
+have the verdicts reported for the figures' 8.
 """
 
 from __future__ import annotations
@@ -9,11 +11,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from selfdev_torch import experiments
+from selfdev_torch.analysis import Scene
 from selfdev_torch.config import compose_config
 from selfdev_torch.outputs import Recorder
 from selfdev_torch.run import Simulation, build
 
 AGENTS, STEPS = 4, 1000
+
+
+SCENES: dict[str, Scene] = {}  # preset -> the facts of its environment
 
 
 def run_preset(name: str) -> dict[str, np.ndarray]:
@@ -22,6 +29,7 @@ def run_preset(name: str) -> dict[str, np.ndarray]:
     recorder = Recorder(AGENTS, STEPS, device, 100)
     Simulation(agent, env, cfg.seed).run(STEPS, recorder, progress=False)
     recorder.flush()
+    SCENES[name] = Scene.of(env)
     return recorder.trajectory()
 
 
@@ -106,3 +114,11 @@ def test_familiarity_rises_and_explores(familiarity):
     covered = (t["h_pan"].max(1) - t["h_pan"].min(1)) / 180.0
     assert covered.mean() > 0.45
     assert (t["h_pan"].max() > 80.0) and (t["h_pan"].min() < -80.0)  # both limits over the population
+
+
+@pytest.mark.parametrize("name", ["predictability", "familiarity", "head_stability", "light_stability"])
+def test_claims_have_the_reported_verdicts(name, request):
+    """The registry's claims of each simulated preset, measured on these runs, as reported."""
+    trajectory = request.getfixturevalue(name)
+    verdicts = {c.key: c.holds for c in experiments.measure(name, trajectory, SCENES[name])}
+    assert verdicts == experiments.EXPERIMENTS[name].expected

@@ -13,13 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from selfdev_torch import analysis
+from selfdev_torch import experiments
 from selfdev_torch.analysis import (
     Scene,
     bin_coverage,
     detail_window,
     find_maxima,
     match_maxima,
+    per_agent,
     rolling_correlation,
     running_mean,
     settled_runs,
@@ -183,10 +184,32 @@ def test_claims_on_a_perfect_tracker():
         "sigma_idtilt": ones - np.exp(-t / 10) * 0.01,
     }
     trajectory = {k: v[None] for k, v in trajectory.items()}
-    claims = {c.key: c for c in analysis.claims("light_stability", trajectory, Scene())}
+    claims = {c.key: c for c in experiments.measure("light_stability", trajectory, Scene())}
     assert claims["fig09_tracks_light"].holds
     assert claims["fig08_tilt_before_pan"].holds  # tilt's time constant is half pan's
     json.dumps({k: c.as_dict() for k, c in claims.items()})  # JSON-ready
+
+
+def test_per_agent_verdicts():
+    """A claim applied agent by agent: fig 4's rise holds for the agent whose F rises, not the flat one."""
+    steps = 400
+    rising = np.concatenate([np.full(steps // 2, 0.1), np.full(steps // 2, 0.4)])
+    trajectory = {"P": np.ones((2, steps)), "F": np.stack([rising, np.full(steps, 0.2)])}
+    from selfdev_torch.analysis.simulation import fig04_F_rises
+
+    assert per_agent(fig04_F_rises, trajectory, Scene()).tolist() == [True, False]
+    assert fig04_F_rises(trajectory, Scene()).numbers["ratio"] == pytest.approx(0.3 / 0.15)
+
+
+def test_registry_matches_the_presets():
+    """One entry per conf/experiment/ preset; claim keys are their functions' names and figures."""
+    presets = {p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml")}
+    assert set(experiments.EXPERIMENTS) == presets
+    for experiment in experiments.EXPERIMENTS.values():
+        for claim in experiment.claims:
+            assert claim.key[:5] in experiment.figures, claim.key
+    keys = list(experiments.expected_verdicts())
+    assert len(keys) == len(set(keys)) == 18
 
 
 # --- the script end to end ------------------------------------------------------------------------
@@ -262,21 +285,29 @@ def test_measurements_json(tiny):
 def test_script_replots_run_folders_identically(tiny, tmp_path):
     """--runs on the folders the first call made: the same measurements, no new runs."""
     out, _ = tiny
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        import plot_figures
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
     runs = [str(out / "runs" / name) for name in ("light_stability", "aibo")]
-    assert plot_figures.main(["--runs", *runs, "--out", str(tmp_path), "--no-tensorboard"]) == 0
+    run_script("--runs", *runs, "--out", str(tmp_path), "--no-tensorboard", cwd=tmp_path)
     first = json.loads((out / "measurements.json").read_text())
     again = json.loads((tmp_path / "measurements.json").read_text())
     assert again["claims"] == first["claims"] and again["figures"] == first["figures"]
     for key in ("fig08", "fig13"):
         check_png(tmp_path / f"{key}.png")
     assert not (tmp_path / "runs").exists()
-    # one preset replotted: measurements.json keeps the other's entries
-    assert plot_figures.main(["--runs", runs[0], "--out", str(tmp_path), "--no-tensorboard"]) == 0
+    # one preset replotted, given twice: a warning, and measurements.json keeps the other's entries
+    result = run_script("--runs", runs[0], runs[0], "--out", str(tmp_path), "--no-tensorboard", cwd=tmp_path)
+    assert "are both light_stability runs; plotting only" in result.stderr
+    assert result.stdout.count("fig08.png") == 1
     merged = json.loads((tmp_path / "measurements.json").read_text())
     assert merged["claims"] == first["claims"] and set(merged["runs"]) == {"light_stability", "aibo"}
     assert merged["runs"]["aibo"]["command"] == again["runs"]["aibo"]["command"] != merged["command"]
+
+
+def test_script_refuses_a_folder_that_is_not_a_run(tmp_path):
+    result = subprocess.run(
+        [sys.executable, str(SCRIPT), "--runs", str(tmp_path), "--out", str(tmp_path / "out")],
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode != 0 and "has no .hydra/config.yaml: not a run folder" in result.stderr

@@ -14,49 +14,25 @@ Run with ``pytest -m slow`` (a few minutes on 2 cores).
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from selfdev_torch import analysis
+from selfdev_torch import analysis, experiments
+from selfdev_torch.analysis import FIND_MAXIMA, TOLERANCE
 from selfdev_torch.config import compose_config
 from selfdev_torch.outputs import Recorder
 from selfdev_torch.run import Simulation, build
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "scripts"))
-import plot_figures  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
 AGENTS, SEED = 8, 0
 
 # claim -> the verdict REPRODUCTION.md reports (False: the paper's claim does not hold in our runs)
-EXPECTED = {
-    "fig02_P_high_quickly": True,
-    "fig02_small_oscillations": True,
-    "fig03_explores_around_zero": True,
-    "fig04_F_rises": True,
-    "fig04_oscillations": True,
-    "fig05_high_then_low": False,
-    "fig05_covers_pan_range": False,
-    "fig06_head_stability_rapid": True,
-    "fig07_stops_near_start": True,
-    "fig08_tilt_before_pan": True,
-    "fig09_tracks_light": True,
-    "fig10_weighted_variables_high": True,
-    "fig10_plateau_while_P_F_rise": False,
-    "fig10_head_stability_lower": False,
-    "fig11_settles_and_moves_on": True,
-    "fig12_back_and_forth": True,
-    "fig13_map_of_maxima": True,
-    "fig13_concentrated_search": True,
-}
-PRESET = {
-    key: name for name, figures in plot_figures.FIGURES.items() for key in EXPECTED if key[:5] in figures
-}
+EXPECTED = experiments.expected_verdicts()
 
 
 def run_preset(name: str) -> tuple[dict[str, np.ndarray], analysis.Scene]:
@@ -66,7 +42,7 @@ def run_preset(name: str) -> tuple[dict[str, np.ndarray], analysis.Scene]:
     recorder = Recorder(AGENTS, cfg.steps, device, cfg.log.flush_every)
     Simulation(agent, env, cfg.seed).run(cfg.steps, recorder, progress=False)
     recorder.flush()
-    return recorder.trajectory(), plot_figures.scene_of(cfg)
+    return recorder.trajectory(), analysis.Scene.of(env)
 
 
 _RUNS: dict[str, tuple[dict[str, np.ndarray], analysis.Scene]] = {}
@@ -80,19 +56,18 @@ def preset_run(name: str) -> tuple[dict[str, np.ndarray], analysis.Scene]:
 
 def claims_of(name: str) -> dict[str, analysis.Claim]:
     trajectory, scene = preset_run(name)
-    options = {"tolerance": plot_figures.TOLERANCE, **plot_figures.MAXIMA} if name == "aibo" else {}
-    return {c.key: c for c in analysis.claims(name, trajectory, scene, **options)}
+    return {c.key: c for c in experiments.measure(name, trajectory, scene)}
 
 
 @pytest.mark.parametrize("key", list(EXPECTED))
 def test_claim_has_the_reported_verdict(key):
-    claim = claims_of(PRESET[key])[key]
+    claim = claims_of(experiments.experiment_of_claim(key).name)[key]
     numbers = json.dumps(claim.as_dict()["numbers"])
     assert claim.holds == EXPECTED[key], f"{key}: {claim.criterion}\nmeasured: {numbers}"
 
 
 def test_every_claim_is_expected():
-    keys = {key for name in plot_figures.FIGURES for key in claims_of(name)}
+    keys = {key for name in experiments.EXPERIMENTS for key in claims_of(name)}
     assert keys == set(EXPECTED)
 
 
@@ -116,8 +91,8 @@ def test_light_scene_tracking_moves_on_to_other_maxima():
     """Section 4: every agent settles on several local maxima, found within a degree on average."""
     t, scene = preset_run("aibo")
     for a in range(AGENTS):
-        found = analysis.find_maxima(t["light_pan"][a], t["light_tilt"][a], **plot_figures.MAXIMA)
-        match = analysis.match_maxima(found.positions, scene.maxima, plot_figures.TOLERANCE)
+        found = analysis.find_maxima(t["light_pan"][a], t["light_tilt"][a], **FIND_MAXIMA)
+        match = analysis.match_maxima(found.positions, scene.maxima, TOLERANCE)
         assert len(found) > 1 and found.switches >= 1, a
         assert match.matched > 1 and np.nanmean(match.error) < 1.5, (a, match.as_dict())
         assert (found.labels >= 0).mean() > 0.5  # the perceived light is settled most of the time

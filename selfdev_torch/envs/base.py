@@ -1,4 +1,4 @@
-"""The environment contract (DESIGN.md §4)."""
+"""The environment contract (docs/architecture.md, "Parts and contracts")."""
 
 from __future__ import annotations
 
@@ -26,6 +26,15 @@ class Environment(ABC):
 
     sensory_ranges: Tensor  # (4, 2)
     motor_ranges: Tensor  # (2, 2)
+    pan_limits: tuple[float, float]
+    tilt_limits: tuple[float, float]
+    initial_head: tuple[float, float]
+    light_period: int | None = None
+
+    def maxima(self) -> Tensor | None:
+        """The true local light maxima ``(K, 2)`` (world pan, tilt) of a scene, for fig 13; ``None``
+        for an environment without fixed maxima (a moving light)."""
+        return None
 
     @abstractmethod
     def reset(self, agents: int, rng: AgentRNG, device: torch.device) -> Tensor:

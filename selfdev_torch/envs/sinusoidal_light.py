@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -43,6 +44,8 @@ class SinusoidalLight(Environment):
         self.L = checks.number("L", L, 0.0)
         self.beta = checks.number("beta", beta)
         self.delta = checks.number("delta", delta)
+        # steps of one period of the light, for the analysis (fig 9's rolling correlation)
+        self.light_period = max(2, round(2 * math.pi / abs(self.delta))) if self.delta else None
         self.pan_limits = checks.interval("pan_limits", pan_limits)
         self.tilt_limits = checks.interval("tilt_limits", tilt_limits)
         if not isinstance(motor_limits, Sequence) or len(motor_limits) != 2:
