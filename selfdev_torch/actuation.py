@@ -8,23 +8,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any, NamedTuple
 
 import torch
 
 from selfdev_torch import checks
-from selfdev_torch.predictors.base import Predictor
+from selfdev_torch.predictors.base import Devices, Predictor
 from selfdev_torch.reward import Reward
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import ConfigError, State, Tensor
-
-
-class Devices(NamedTuple):
-    """The three prediction devices of section 2.4, or one item for each (e.g. their states)."""
-
-    m: Any
-    s: Any
-    motiv: Any
 
 
 class CandidateGenerator:

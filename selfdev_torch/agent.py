@@ -6,9 +6,9 @@ from collections.abc import Callable
 
 import torch
 
-from selfdev_torch.actuation import Actuation, Devices
+from selfdev_torch.actuation import Actuation
 from selfdev_torch.motivation import Motivation
-from selfdev_torch.predictors.base import Predictor
+from selfdev_torch.predictors.base import DEVICES, Devices, Predictor, squeeze_state
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import DIM_M, DIM_MOTIV, DIM_S, DIM_SM, ConfigError, Tensor
 
@@ -18,10 +18,10 @@ PredictorFactory = Callable[..., Predictor]
 class Agent:
     """``A`` independent agents, each with its own Πm, Πs, Πmotiv, windows and random stream.
 
-    One time step (DESIGN.md §2) is :meth:`act` then, once the environment has answered,
-    :meth:`observe`. Internally everything is normalised to ``[0, 1]`` by the environment's
-    ``motor_ranges`` and ``sensory_ranges``; :meth:`act` returns the command in the
-    environment's units.
+    One time step (docs/architecture.md, "One time step") is :meth:`act` then, once the
+    environment has answered, :meth:`observe`. Internally everything is normalised to ``[0, 1]``
+    by the environment's ``motor_ranges`` and ``sensory_ranges`` (:class:`Normalisation`);
+    :meth:`act` returns the command in the environment's units.
 
     Args:
         predictors: factories for Πm, Πs, Πmotiv, called with
@@ -42,17 +42,16 @@ class Agent:
         rng: AgentRNG,
     ) -> None:
         self.agents, self.device = rng.agents, rng.device
-        outputs = Devices(m=DIM_M, s=DIM_S, motiv=DIM_MOTIV)
-        self.predictors = Devices(
-            *(
-                _build(factory, name, self.agents, dim, rng.child(f"predictor_{name}"))
-                for name, factory, dim in zip(Devices._fields, predictors, outputs, strict=True)
-            )
-        )
+        self.predictors = build_devices(predictors, rng)
         self.motivation, self.actuation = motivation, actuation
-        ranges = torch.cat([motor_ranges, sensory_ranges]).to(self.device)  # (6, 2)
-        self.low, self.span = ranges[:, 0], ranges[:, 1] - ranges[:, 0]
+        self.normalisation = Normalisation(motor_ranges, sensory_ranges, self.device)
         self.rng = rng.child("actuation")
+        # the loop's variables, normalised; reset() starts them from S(0)
+        self.s = torch.zeros(self.agents, DIM_S, device=self.device)  # S(t)
+        self.motiv = torch.zeros(self.agents, DIM_MOTIV, device=self.device)  # Motiv(t)
+        self.sm = torch.zeros(self.agents, DIM_SM, device=self.device)  # SM(t) = [M(t), S(t)], set by act
+        self.sm_previous: Tensor | None = None  # SM(t-1); None before the first step
+        self.states = Devices(None, None, None)  # recurrent states of Πm, Πs, Πmotiv
         needs_ensemble = motivation.predictability_from == "disagreement"
         if needs_ensemble and not hasattr(self.predictors.s, "disagreement"):
             message = "'disagreement' needs an ensemble Πs (predictor=ensemble or predictor@predictors.s=...)"
@@ -62,19 +61,16 @@ class Agent:
         """``disagreement_<device> (A,)`` of each ensemble device, from its last ``learn``."""
         return {
             f"disagreement_{name}": predictor.disagreement
-            for name, predictor in zip(Devices._fields, self.predictors, strict=True)
+            for name, predictor in zip(DEVICES, self.predictors, strict=True)
             if hasattr(predictor, "disagreement")
         }
 
-    def normalise_sensory(self, s: Tensor) -> Tensor:
-        return (s - self.low[DIM_M:]) / self.span[DIM_M:]
-
     def reset(self, sensory: Tensor) -> Tensor:
         """Start from ``S(0) (A, 4)``; returns ``Motiv(0) (A, 6)``."""
-        self.s = self.normalise_sensory(sensory)
+        self.s = self.normalisation.sensory(sensory)
         self.motiv = self.motivation.reset(self.agents, self.s)
         self.states = Devices(*(p.initial_state(self.agents) for p in self.predictors))
-        self.sm_previous: Tensor | None = None
+        self.sm_previous = None
         return self.motiv
 
     def act(self) -> tuple[Tensor, Tensor, Tensor]:
@@ -88,7 +84,7 @@ class Agent:
         states = self.states
         if self.sm_previous is not None:
             _, advanced = self.predictors.m.predict(self.sm_previous[:, None], states.m)
-            states = states._replace(m=_squeeze(advanced))
+            states = states._replace(m=squeeze_state(advanced))
         command, expected = self.actuation.act(
             self.s, self.motiv, self.predictors, states, self.motivation.reward, self.rng
         )
@@ -98,7 +94,7 @@ class Agent:
             error_m, state_m = self.predictors.m.learn(self.sm_previous, command, self.states.m)
             self.states = self.states._replace(m=state_m)
         self.sm = torch.cat([command, self.s], dim=-1)
-        return self.low[:DIM_M] + command * self.span[:DIM_M], expected, error_m
+        return self.normalisation.motor_units(command), expected, error_m
 
     def observe(self, sensory: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Takes ``S(t+1) (A, 4)``; returns ``Motiv(t+1)`` and the errors of Πs and Πmotiv.
@@ -108,7 +104,7 @@ class Agent:
         instead); the motivation then computes ``Motiv(t+1)`` and Πmotiv learns
         ``SM(t) → Motiv(t+1)`` (eq 14).
         """
-        s_next = self.normalise_sensory(sensory)
+        s_next = self.normalisation.sensory(sensory)
         error_s, state_s = self.predictors.s.learn(self.sm, s_next, self.states.s)
         uncertainty = error_s
         if self.motivation.predictability_from == "disagreement":
@@ -120,17 +116,42 @@ class Agent:
         return motiv, error_s, error_motiv
 
 
-def _build(factory: PredictorFactory, name: str, agents: int, out_dim: int, rng: AgentRNG):
-    try:
-        return factory(agents, DIM_SM, out_dim, rng, rng.device)
-    except ConfigError as error:
-        raise error.under(name) from None
+class Normalisation:
+    """``M`` and ``S`` mapped to ``[0, 1]`` as ``(x − low) / span`` by the environment's
+    ``motor_ranges (2, 2)`` and ``sensory_ranges (4, 2)``; ``Motiv`` is already in ``[0, 1]``.
+    The agent and the prequential replay (:mod:`selfdev_torch.prequential`) both use it."""
+
+    def __init__(self, motor_ranges: Tensor, sensory_ranges: Tensor, device: torch.device) -> None:
+        ranges = torch.cat([motor_ranges, sensory_ranges]).to(device)  # (6, 2)
+        self.low, self.span = ranges[:, 0], ranges[:, 1] - ranges[:, 0]
+
+    def motor(self, m: Tensor) -> Tensor:
+        """``M (..., 2)`` in the environment's units → normalised."""
+        return (m - self.low[:DIM_M]) / self.span[:DIM_M]
+
+    def sensory(self, s: Tensor) -> Tensor:
+        """``S (..., 4)`` in the environment's units → normalised."""
+        return (s - self.low[DIM_M:]) / self.span[DIM_M:]
+
+    def motor_units(self, m: Tensor) -> Tensor:
+        """A normalised ``M (..., 2)`` → the environment's units."""
+        return self.low[:DIM_M] + m * self.span[:DIM_M]
 
 
-def _squeeze(state):
-    """A per-candidate state of one candidate ``(A, 1, ...)`` → per-agent ``(A, ...)``."""
-    if state is None:
-        return None
-    if isinstance(state, tuple):
-        return tuple(_squeeze(s) for s in state)
-    return state[:, 0]
+OUT_DIMS = Devices(m=DIM_M, s=DIM_S, motiv=DIM_MOTIV)  # Πm predicts M, Πs S, Πmotiv Motiv
+
+
+def build_devices(factories: Devices, rng: AgentRNG, names: tuple[str, ...] = DEVICES) -> Devices:
+    """Πm, Πs, Πmotiv for ``rng.agents`` agents: ``factory(agents, 6, out_dim, rng, device)``, each
+    on its own child stream ``predictor_<name>``. Devices not in ``names`` are left ``None``."""
+    built: list[Predictor | None] = []
+    for name, factory, out_dim in zip(DEVICES, factories, OUT_DIMS, strict=True):
+        if name not in names:
+            built.append(None)
+            continue
+        child = rng.child(f"predictor_{name}")
+        try:
+            built.append(factory(rng.agents, DIM_SM, out_dim, child, rng.device))
+        except ConfigError as error:
+            raise error.under(name) from None
+    return Devices(*built)

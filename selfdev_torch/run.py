@@ -14,10 +14,10 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from selfdev_torch import checks
-from selfdev_torch.actuation import Devices
 from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
 from selfdev_torch.outputs import Recorder, save_json, save_trajectory, summarise
+from selfdev_torch.predictors.base import Devices
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import MOTIVATION, MOTOR, SENSORY, TRAJECTORY_KEYS, ConfigError
 

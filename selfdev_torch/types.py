@@ -5,12 +5,14 @@ Shapes are written as comments: ``A`` agents, ``N`` candidates, ``D`` features.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TypeAlias, Union
 
 import torch
 
 Tensor = torch.Tensor
-State = Any  # a predictor's recurrent state: a tensor, a tuple of tensors, or None
+# a predictor's recurrent state: None (stateless), a tensor (A, ...) or (A, N, ...), or a tuple of
+# states (an LSTM's (h, c), an ensemble's members)
+State: TypeAlias = Union[Tensor, tuple["State", ...], None]  # noqa: UP007 (recursive alias)
 
 MOTOR = ("m_dpan", "m_dtilt")  # M(t), eq 2
 SENSORY = ("i_dpan", "i_dtilt", "h_pan", "h_tilt")  # S(t), eq 1

@@ -49,3 +49,33 @@ def check_round_trip(source, state, target, xs, ys, tmp_path=None) -> None:
         assert torch.equal(error_s, error_t)
         assert_same(state_t, state)
     assert_same(target.state_dict(), source.state_dict())
+
+
+IN_DIM = 6  # SM: 2 motor + 4 sensory
+OUT_DIMS = {"m": 2, "s": 4, "motiv": 6}  # Πm: 6→2, Πs: 6→4, Πmotiv: 6→6
+
+
+def data(steps: int, agents: int, out_dim: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Inputs ``(steps, A, 6)`` and targets ``(steps, A, D)`` uniform in [0, 1)."""
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(steps, agents, IN_DIM, generator=g), torch.rand(steps, agents, out_dim, generator=g)
+
+
+def tmap(f, state):
+    """``f`` applied to every tensor of a state: ``None``, a tensor or (nested) tuples of them."""
+    if state is None:
+        return None
+    if isinstance(state, tuple):
+        return tuple(tmap(f, s) for s in state)
+    return f(state)
+
+
+def agent_slice(value, agent: int):
+    """Agent ``agent``'s part of a state dict: every tensor with an agent dimension sliced."""
+    if isinstance(value, torch.Tensor):
+        return value[agent : agent + 1] if value.dim() > 0 else value
+    if isinstance(value, dict):
+        return {k: agent_slice(v, agent) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(agent_slice(v, agent) for v in value)
+    return value

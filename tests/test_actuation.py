@@ -6,8 +6,8 @@ import pytest
 import torch
 from torch.testing import assert_close
 
-from selfdev_torch.actuation import Actuation, Devices, GridCandidates, RandomCandidates
-from selfdev_torch.predictors.base import Predictor
+from selfdev_torch.actuation import Actuation, GridCandidates, RandomCandidates
+from selfdev_torch.predictors.base import Devices, Predictor
 from selfdev_torch.reward import Reward
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import ConfigError

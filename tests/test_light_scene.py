@@ -41,6 +41,7 @@ def scene(**kwargs) -> LightScene:
         background_contrast=0.0,
         fov=[40.0, 30.0],
         resolution=[20, 15],
+        **NO_NOISE,
     )
     return LightScene(**{**args, **kwargs})
 

@@ -2,13 +2,9 @@
 
 from __future__ import annotations
 
-import copy
-from functools import partial
-
 import pytest
 import torch
-from predictor_helpers import assert_same, run_learn
-from predictor_helpers import check_round_trip as round_trip  # tests/predictor_helpers.py
+from predictor_helpers import data, run_learn  # tests/predictor_helpers.py
 from torch import nn
 from torch.testing import assert_close
 
@@ -23,12 +19,6 @@ CLASSES = {"prototype": Prototype, "elman": Elman, "last_value": LastValue}
 def build(cls, out_dim: int, seed: int = 0, agents: int = 1, **kwargs):
     rng = AgentRNG.for_population(seed, agents).child("predictor")
     return cls(agents, IN_DIM, out_dim, rng, torch.device("cpu"), **kwargs)
-
-
-def data(steps: int, agents: int, out_dim: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """Inputs ``(steps, A, 6)`` and targets ``(steps, A, D)`` uniform in [0, 1)."""
-    g = torch.Generator().manual_seed(seed)
-    return torch.rand(steps, agents, IN_DIM, generator=g), torch.rand(steps, agents, out_dim, generator=g)
 
 
 def sinusoid(steps: int, out_dim: int, delta: float = 0.37) -> tuple[torch.Tensor, torch.Tensor]:
@@ -235,28 +225,6 @@ def test_elman_learn_by_hand_with_zero_weights():
 # --------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("device", list(OUT_DIMS))
-@pytest.mark.parametrize("name", list(CLASSES))
-def test_agents_are_independent(name, device):
-    out_dim, seed = OUT_DIMS[device], 11
-    population = build(CLASSES[name], out_dim, seed=seed, agents=3)
-    single = build(CLASSES[name], out_dim, seed=seed + 1, agents=1)
-    xs, ys = data(25, 3, out_dim, seed=4)
-    queries = torch.rand(25, 3, 4, IN_DIM, generator=torch.Generator().manual_seed(5))
-    state_p, state_1 = population.initial_state(3), single.initial_state(1)
-    for x, y, q in zip(xs, ys, queries, strict=True):
-        pred_p, _ = population.predict(q, state_p)
-        pred_1, _ = single.predict(q[1:2], state_1)
-        assert torch.equal(pred_p[1:2], pred_1)
-        error_p, state_p = population.learn(x, y, state_p)
-        error_1, state_1 = single.learn(x[1:2], y[1:2], state_1)
-        assert torch.equal(error_p[1:2], error_1)
-        if state_1 is not None:
-            assert torch.equal(state_p[1:2], state_1)
-    # and the other agents really saw other numbers
-    assert not torch.equal(pred_p[0], pred_p[1])
-
-
 def test_elman_agents_start_from_their_own_weights():
     population = build(Elman, 4, seed=11, agents=3)
     for a in range(3):
@@ -271,71 +239,6 @@ def trained(name: str, out_dim: int, seed: int = 0, **kwargs):
     xs, ys = data(15, 2, out_dim, seed=seed)
     _, state = run_learn(predictor, xs, ys)
     return predictor, state
-
-
-@pytest.mark.parametrize("name", list(CLASSES))
-def test_predict_does_not_change_predictor(name):
-    predictor, state = trained(name, 4)
-    before = copy.deepcopy(predictor.state_dict())
-    query = torch.rand(2, 5, IN_DIM)
-    y1, _ = predictor.predict(query, state)
-    y2, _ = predictor.predict(query, state)
-    assert_same(predictor.state_dict(), before)
-    assert torch.equal(y1, y2)
-
-
-STATEFUL_OPTIMIZERS = {
-    "momentum": partial(torch.optim.SGD, lr=0.1, momentum=0.9),
-    "adam": partial(torch.optim.Adam, lr=0.01),
-}
-
-
-def check_round_trip(name: str, kwargs: dict, through_file: bool, tmp_path=None) -> None:
-    """Train a predictor, load its state dict into a fresh one (other seed), then both must
-    predict and learn identically."""
-    source, state = trained(name, 6, seed=0, **kwargs)
-    target = build(CLASSES[name], 6, seed=9, agents=2, **kwargs)
-    xs, ys = data(5, 2, 6, seed=7)
-    round_trip(source, state, target, xs, ys, tmp_path if through_file else None)
-
-
-@pytest.mark.parametrize("name", list(CLASSES))
-def test_state_dict_round_trip(name):
-    check_round_trip(name, {}, through_file=False)
-
-
-@pytest.mark.parametrize("optimizer", list(STATEFUL_OPTIMIZERS))
-def test_elman_stateful_optimizer_round_trip_through_file(optimizer, tmp_path):
-    check_round_trip(
-        "elman", {"optimizer": STATEFUL_OPTIMIZERS[optimizer]}, through_file=True, tmp_path=tmp_path
-    )
-
-
-def test_state_dict_is_a_snapshot():
-    """A state dict taken, then the predictor trained on: the dict must not move with it."""
-    for name in ("prototype", "last_value", "elman"):
-        predictor, state = trained(name, 4)
-        saved = predictor.state_dict()
-        frozen = copy.deepcopy(saved)
-        xs, ys = data(5, 2, 4, seed=3)
-        run_learn(predictor, xs, ys, state)
-        assert_same(saved, frozen)
-
-
-@pytest.mark.parametrize("optimizer", list(STATEFUL_OPTIMIZERS))
-def test_elman_stateful_optimizer_state_dict_is_a_snapshot(optimizer):
-    """A saved state dict does not move on with training (optimizer buffers are copied)."""
-    predictor, state = trained("elman", 4, optimizer=STATEFUL_OPTIMIZERS[optimizer])
-    saved = predictor.state_dict()
-    frozen = copy.deepcopy(saved)
-    xs, ys = data(5, 2, 4, seed=3)
-    run_learn(predictor, xs, ys, state)
-    assert_same(saved, frozen)
-
-
-@pytest.mark.parametrize("optimizer", list(STATEFUL_OPTIMIZERS))
-def test_elman_stateful_optimizer_round_trip_in_memory(optimizer):
-    check_round_trip("elman", {"optimizer": STATEFUL_OPTIMIZERS[optimizer]}, through_file=False)
 
 
 @pytest.mark.parametrize("name", list(CLASSES))

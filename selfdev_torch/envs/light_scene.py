@@ -245,10 +245,10 @@ class LightScene(Environment):
         tilt_limits: Sequence[float] = ERS210_TILT,
         motor_limits: Sequence[Sequence[float]] = ((-3.0, 3.0), (-3.0, 3.0)),
         initial_head: Sequence[float] = (0.0, 0.0),
-        sensor_noise: float = 0.0,
-        motor_noise: float = 0.0,
-        motor_noise_relative: float = 0.0,
-        pixel_noise: float = 0.0,
+        sensor_noise: float = 0.5,
+        motor_noise: float = 0.3,
+        motor_noise_relative: float = 0.2,
+        pixel_noise: float = 0.01,
     ) -> None:
         self.scene = _scene(
             positions,

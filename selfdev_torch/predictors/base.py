@@ -1,13 +1,51 @@
-"""The predictor contract (DESIGN.md §4) and the trivial last-value baseline."""
+"""The predictor contract (docs/architecture.md, "Parts and contracts"), the three devices, the
+helpers on recurrent states, and the trivial last-value baseline."""
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import Any, NamedTuple
 
 import torch
 
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import State, Tensor
+
+
+class Devices(NamedTuple):
+    """The three prediction devices of section 2.4, or one item for each (e.g. their states)."""
+
+    m: Any
+    s: Any
+    motiv: Any
+
+
+DEVICES = Devices._fields  # ("m", "s", "motiv"): the names of Πm, Πs, Πmotiv
+
+
+def per_candidate(state: State, candidates: int) -> Tensor:
+    """A per-agent state tensor ``(A, H)`` broadcast to ``(A, N, H)``; a per-candidate one as it is."""
+    if not isinstance(state, Tensor):
+        raise TypeError(f"per_candidate takes a state tensor, got {type(state).__name__}")
+    return state[:, None].expand(-1, candidates, -1) if state.dim() == 2 else state
+
+
+def detach_state(state: State) -> State:
+    """The state cut from the autograd graph (each tensor of a tuple state too)."""
+    if state is None:
+        return None
+    if isinstance(state, tuple):
+        return tuple(detach_state(s) for s in state)
+    return state.detach()
+
+
+def squeeze_state(state: State) -> State:
+    """The state of a single candidate ``(A, 1, ...)`` as a per-agent state ``(A, ...)``."""
+    if state is None:
+        return None
+    if isinstance(state, tuple):
+        return tuple(squeeze_state(s) for s in state)
+    return state[:, 0]
 
 
 def mean_abs_error(prediction: Tensor, target: Tensor) -> Tensor:
@@ -24,7 +62,8 @@ class Predictor(ABC):
 
     A predictor is built by ``cls(agents, in_dim, out_dim, rng, device, **hyperparameters)``
     (the agent fills the first five; the config gives the rest). Every parameter and buffer has
-    a leading agent dimension and no agent's numbers depend on another's (DESIGN.md §3).
+    a leading agent dimension and no agent's numbers depend on another's (docs/architecture.md,
+    "The population rule").
     Inputs are ``SM`` normalised to ``[0, 1]``; targets are normalised too.
 
     A subclass implements:

@@ -56,7 +56,7 @@ class Ensemble(Predictor):
 
     def predict_with_disagreement(self, x: Tensor, state: State) -> tuple[Tensor, Tensor, State]:
         """Mean ``(A, N, D_out)``, disagreement ``(A, N)`` and the members' next states."""
-        outputs = [m.predict(x, s) for m, s in zip(self.members, state, strict=True)]
+        outputs = [m.predict(x, s) for m, s in zip(self.members, _members(state), strict=True)]
         stacked = torch.stack([y for y, _ in outputs])  # (members, A, N, D_out)
         spread = stacked.std(0, unbiased=False).mean(-1)
         return stacked.mean(0), spread, tuple(s for _, s in outputs)
@@ -68,7 +68,7 @@ class Ensemble(Predictor):
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
         mean, spread, _ = self.predict_with_disagreement(x[:, None], state)
         self.disagreement = spread[:, 0]
-        states = tuple(m.learn(x, target, s)[1] for m, s in zip(self.members, state, strict=True))
+        states = tuple(m.learn(x, target, s)[1] for m, s in zip(self.members, _members(state), strict=True))
         return mean_abs_error(mean[:, 0], target), states
 
     def state_dict(self) -> dict:
@@ -78,3 +78,10 @@ class Ensemble(Predictor):
         for m, s in zip(self.members, state["members"], strict=True):
             m.load_state_dict(s)
         self.disagreement = state["disagreement"].clone()
+
+
+def _members(state: State) -> tuple[State, ...]:
+    """An ensemble's state: one state per member."""
+    if not isinstance(state, tuple):
+        raise TypeError(f"an ensemble's state is a tuple of its members' states, got {type(state).__name__}")
+    return state

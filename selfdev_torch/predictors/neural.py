@@ -16,7 +16,7 @@ from functools import partial
 import torch
 
 from selfdev_torch import checks
-from selfdev_torch.predictors.base import Predictor, mean_abs_error
+from selfdev_torch.predictors.base import Predictor, detach_state, mean_abs_error, squeeze_state
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import State, Tensor
 
@@ -26,11 +26,6 @@ OptimizerFactory = Callable[..., torch.optim.Optimizer]
 def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     """Per-agent affine map: ``x (A, N, D_in)``, ``weight (A, D_out, D_in)``, ``bias (A, D_out)``."""
     return torch.baddbmm(bias[:, None], x, weight.transpose(1, 2))
-
-
-def per_candidate(state: Tensor, candidates: int) -> Tensor:
-    """A per-agent state ``(A, H)`` broadcast to ``(A, N, H)``; a per-candidate one as it is."""
-    return state[:, None].expand(-1, candidates, -1) if state.dim() == 2 else state
 
 
 class NeuralPredictor(Predictor):
@@ -91,7 +86,7 @@ class NeuralPredictor(Predictor):
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
         self._inputs.append(x[:, None].clone())  # a copy: the caller may reuse its buffer
-        self._states.append(_detach(state))
+        self._states.append(detach_state(state))
         with torch.enable_grad():
             h = self._states[0]  # the state bptt - 1 steps before x (state itself when bptt = 1)
             for step in self._inputs:
@@ -101,14 +96,14 @@ class NeuralPredictor(Predictor):
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
-        return mean_abs_error(y.detach(), target), _detach(_squeeze(h))
+        return mean_abs_error(y.detach(), target), detach_state(squeeze_state(h))
 
     def state_dict(self) -> dict:
         return {
             "params": {k: v.detach().clone() for k, v in self.params.items()},
             "optimizer": copy.deepcopy(self.optimizer.state_dict()),  # a snapshot, not live buffers
             "inputs": [x.clone() for x in self._inputs],
-            "states": [_detach(s) for s in self._states],
+            "states": [detach_state(s) for s in self._states],
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -117,7 +112,7 @@ class NeuralPredictor(Predictor):
                 self.params[name].copy_(value)
         self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
         self._inputs = deque((x.clone() for x in state.get("inputs", [])), maxlen=self.bptt)
-        self._states = deque((_detach(s) for s in state.get("states", [])), maxlen=self.bptt)
+        self._states = deque((detach_state(s) for s in state.get("states", [])), maxlen=self.bptt)
 
 
 class MLP(NeuralPredictor):
@@ -145,20 +140,3 @@ class MLP(NeuralPredictor):
         for i in range(self.layers):
             x = torch.tanh(linear(x, p[f"weight_{i}"], p[f"bias_{i}"]))
         return linear(x, p["weight_out"], p["bias_out"]), None
-
-
-def _detach(state: State) -> State:
-    if state is None:
-        return None
-    if isinstance(state, tuple):
-        return tuple(s.detach() for s in state)
-    return state.detach()
-
-
-def _squeeze(state: State) -> State:
-    """The state of the single candidate ``(A, 1, H)`` as a per-agent state ``(A, H)``."""
-    if state is None:
-        return None
-    if isinstance(state, tuple):
-        return tuple(s[:, 0] for s in state)
-    return state[:, 0]

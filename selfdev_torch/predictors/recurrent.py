@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import torch
 
-from selfdev_torch.predictors.neural import NeuralPredictor, linear, per_candidate
+from selfdev_torch.predictors.base import per_candidate
+from selfdev_torch.predictors.neural import NeuralPredictor, linear
 from selfdev_torch.types import State, Tensor
 
 
@@ -44,7 +45,8 @@ class Recurrent(NeuralPredictor):
 
     def cell(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         h = self.recur(x, state)
-        out = h[0] if isinstance(h, tuple) else h
+        out = h[0] if isinstance(h, tuple) else h  # an LSTM's (h, c): the output reads h
+        assert isinstance(out, Tensor)
         return linear(out, self.params["weight_out"], self.params["bias_out"]), h
 
     def recur(self, x: Tensor, state: State) -> State:
@@ -93,6 +95,8 @@ class LSTM(Recurrent):
         return zeros, zeros.clone()
 
     def recur(self, x: Tensor, state: State) -> State:
+        if not isinstance(state, tuple):
+            raise TypeError(f"an LSTM state is (h, c), got {type(state).__name__}")
         h, c = (per_candidate(s, x.shape[1]) for s in state)
         gi, gh = self._gates(x, h)
         i, f, g, o = (gi + gh).chunk(4, -1)

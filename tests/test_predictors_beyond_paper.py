@@ -1,25 +1,21 @@
-"""The predictors MLP, GRU, LSTM, RLS and Ensemble against the contract of DESIGN.md §4.
+"""The predictors beyond the paper (MLP, GRU, LSTM, RLS, Ensemble) against references; the contract
+all predictors share is tests/test_predictor_contract.py.
 
 References: ``torch.nn`` modules with the same weights (forward, truncated BPTT, SGD and Adam),
-batch (weighted) ridge regression for RLS, the members themselves for Ensemble, and every
-option of ``conf/predictor/`` built through the app's own config path.
+batch (weighted) ridge regression for RLS, the members themselves for Ensemble.
 """
 
 from __future__ import annotations
 
-import copy
 from functools import partial
 from pathlib import Path
 
-import hydra
 import pytest
 import torch
-from omegaconf import OmegaConf
-from predictor_helpers import assert_same, check_round_trip, run_learn  # tests/predictor_helpers.py
+from predictor_helpers import assert_same, data, run_learn, tmap  # tests/predictor_helpers.py
 from torch import nn
 from torch.testing import assert_close
 
-from selfdev_torch.config import compose_config
 from selfdev_torch.predictors import (
     GRU,
     LSTM,
@@ -28,12 +24,10 @@ from selfdev_torch.predictors import (
     Elman,
     Ensemble,
     LastValue,
-    Predictor,
     Prototype,
     mean_abs_error,
 )
 from selfdev_torch.rng import AgentRNG
-from selfdev_torch.run import build as build_agent
 
 IN_DIM = 6
 OUT_DIMS = {"m": 2, "s": 4, "motiv": 6}  # Πm: 6→2, Πs: 6→4, Πmotiv: 6→6
@@ -58,12 +52,6 @@ def build(cls, out_dim: int, seed: int = 0, agents: int = 1, **kwargs):
     return cls(agents, IN_DIM, out_dim, rng, CPU, **kwargs)
 
 
-def data(steps: int, agents: int, out_dim: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """Inputs ``(steps, A, 6)`` and targets ``(steps, A, D)`` uniform in [0, 1)."""
-    g = torch.Generator().manual_seed(seed)
-    return torch.rand(steps, agents, IN_DIM, generator=g), torch.rand(steps, agents, out_dim, generator=g)
-
-
 def sinusoid(steps: int, out_dim: int, delta: float = 0.37) -> tuple[torch.Tensor, torch.Tensor]:
     """A learnable signal: x(t) a point on a closed curve, the target the next point's features
     (as in test_predictors.py)."""
@@ -82,15 +70,6 @@ def linear_map(steps: int, agents: int, out_dim: int, seed: int = 0) -> tuple[to
     return xs, torch.einsum("tai,aio->tao", xs, weight) + bias
 
 
-def tmap(f, state):
-    """``f`` applied to every tensor of a state: ``None``, a tensor or (nested) tuples of them."""
-    if state is None:
-        return None
-    if isinstance(state, tuple):
-        return tuple(tmap(f, s) for s in state)
-    return f(state)
-
-
 def leaves(state) -> list[torch.Tensor]:
     """The tensors of a state, flattened."""
     if state is None:
@@ -98,17 +77,6 @@ def leaves(state) -> list[torch.Tensor]:
     if isinstance(state, tuple):
         return [t for s in state for t in leaves(s)]
     return [state]
-
-
-def agent_slice(value, agent: int):
-    """Agent ``agent``'s part of a state dict: every tensor with an agent dimension sliced."""
-    if isinstance(value, torch.Tensor):
-        return value[agent : agent + 1] if value.dim() > 0 else value
-    if isinstance(value, dict):
-        return {k: agent_slice(v, agent) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return type(value)(agent_slice(v, agent) for v in value)
-    return value
 
 
 def random_state(cls, agents: int, hidden: int, generator: torch.Generator):
@@ -540,76 +508,6 @@ def test_ensemble_state_is_the_tuple_of_its_members_states():
         assert_same(inside.state_dict(), outside.state_dict())
 
 
-# --------------------------------------------------------------------------------------------
-# contract: independence of agents, state dicts
-# --------------------------------------------------------------------------------------------
-
-CASES = {
-    "mlp": (MLP, {"hidden": 8}),
-    "mlp-adam": (MLP, {"hidden": 8, "layers": 2, "optimizer": ADAM}),
-    "elman-adam-bptt3": (Elman, {"hidden": 5, "optimizer": ADAM, "bptt": 3}),
-    "gru": (GRU, {"hidden": 5}),
-    "gru-adam-bptt3": (GRU, {"hidden": 5, "optimizer": ADAM, "bptt": 3}),
-    "lstm": (LSTM, {"hidden": 5}),
-    "lstm-adam-bptt3": (LSTM, {"hidden": 5, "optimizer": ADAM, "bptt": 3}),
-    "rls": (RLS, {}),
-    "rls-forgetting": (RLS, {"forgetting": 0.9, "delta": 0.5}),
-    "ensemble-elman": (Ensemble, {"member": partial(Elman, hidden=5), "members": 3}),
-    "ensemble-elman-adam-bptt2": (
-        Ensemble,
-        {"member": partial(Elman, hidden=5, optimizer=ADAM, bptt=2), "members": 3},
-    ),
-    "ensemble-lstm-bptt2": (Ensemble, {"member": partial(LSTM, hidden=4, bptt=2), "members": 2}),
-    "ensemble-prototype": (Ensemble, {"member": partial(Prototype, capacity=20), "members": 3}),
-}
-
-
-@pytest.mark.parametrize("device", list(OUT_DIMS))
-@pytest.mark.parametrize("name", list(CASES))
-def test_agents_are_independent(name, device):
-    """Agent 1 of a population seeded s equals a single agent seeded s + 1, exactly."""
-    cls, kwargs = CASES[name]
-    out_dim, seed = OUT_DIMS[device], 11
-    population = build(cls, out_dim, seed=seed, agents=3, **kwargs)
-    single = build(cls, out_dim, seed=seed + 1, agents=1, **kwargs)
-    assert_same(agent_slice(population.state_dict(), 1), single.state_dict())
-    xs, ys = data(20, 3, out_dim, seed=4)
-    queries = torch.rand(20, 3, 4, IN_DIM, generator=torch.Generator().manual_seed(5))
-    state_p, state_1 = population.initial_state(3), single.initial_state(1)
-    for x, y, q in zip(xs, ys, queries, strict=True):
-        pred_p, _ = population.predict(q, state_p)
-        pred_1, _ = single.predict(q[1:2], state_1)
-        assert torch.equal(pred_p[1:2], pred_1)
-        error_p, state_p = population.learn(x, y, state_p)
-        error_1, state_1 = single.learn(x[1:2], y[1:2], state_1)
-        assert torch.equal(error_p[1:2], error_1)
-        assert_same(tmap(lambda s: s[1:2], state_p), state_1)
-    # every parameter and buffer (optimizer moments and BPTT window included)
-    assert_same(agent_slice(population.state_dict(), 1), single.state_dict())
-    # and the other agents really saw other numbers
-    assert not torch.equal(pred_p[0], pred_p[1])
-
-
-def trained(name: str, out_dim: int, seed: int = 0):
-    cls, kwargs = CASES[name]
-    predictor = build(cls, out_dim, seed=seed, agents=2, **kwargs)
-    xs, ys = data(15, 2, out_dim, seed=seed)
-    _, state = run_learn(predictor, xs, ys)
-    return predictor, state
-
-
-@pytest.mark.parametrize("through_file", [False, True], ids=["memory", "file"])
-@pytest.mark.parametrize("name", list(CASES))
-def test_state_dict_round_trip(name, through_file, tmp_path):
-    """A trained predictor's state dict loaded into a fresh one (other seed): both then
-    predict and learn identically."""
-    source, state = trained(name, 6, seed=0)
-    cls, kwargs = CASES[name]
-    target = build(cls, 6, seed=9, agents=2, **kwargs)
-    xs, ys = data(5, 2, 6, seed=7)
-    check_round_trip(source, state, target, xs, ys, tmp_path if through_file else None)
-
-
 @pytest.mark.parametrize("cls", [Elman, GRU, LSTM], ids=["elman", "gru", "lstm"])
 def test_state_dict_holds_the_bptt_window(cls):
     source = build(cls, 4, seed=0, agents=2, hidden=5, bptt=3)
@@ -627,106 +525,3 @@ def test_state_dict_holds_the_bptt_window(cls):
     assert torch.equal(full.learn(x[0], y[0], state)[0], error_s)
     # without the window the step unrolls from the state just passed: another error
     assert not torch.equal(empty.learn(x[0], y[0], state)[0], error_s)
-
-
-@pytest.mark.parametrize("name", list(CASES))
-def test_state_dict_is_a_snapshot(name):
-    """A state dict taken, then the predictor trained on: the dict must not move with it."""
-    predictor, state = trained(name, 4)
-    saved = predictor.state_dict()
-    frozen = copy.deepcopy(saved)
-    xs, ys = data(5, 2, 4, seed=3)
-    run_learn(predictor, xs, ys, state)
-    assert_same(saved, frozen)
-
-
-@pytest.mark.parametrize("name", list(CASES))
-def test_predict_does_not_change_predictor(name):
-    predictor, state = trained(name, 4)
-    before = copy.deepcopy(predictor.state_dict())
-    query = torch.rand(2, 5, IN_DIM)
-    y1, _ = predictor.predict(query, state)
-    y2, _ = predictor.predict(query, state)
-    assert_same(predictor.state_dict(), before)
-    assert torch.equal(y1, y2)
-
-
-# --------------------------------------------------------------------------------------------
-# every conf/predictor option builds for each device through the app's config path
-# --------------------------------------------------------------------------------------------
-
-OPTIONS = sorted(path.stem for path in (CONF / "predictor").glob("*.yaml"))
-WITH_OPTIMIZER = [o for o in OPTIONS if "optimizer" in OmegaConf.load(CONF / "predictor" / f"{o}.yaml")]
-ADAM_OVERRIDE = "{_target_:torch.optim.Adam,_partial_:true,lr:0.01}"
-
-
-def built(overrides: list[str]):
-    cfg = compose_config([*overrides, "agents=2"])
-    agent, _, _ = build_agent(cfg)
-    return cfg, agent
-
-
-def exercise(predictor: Predictor, out_dim: int) -> None:
-    """One predict and one learn of the right shapes."""
-    g = torch.Generator().manual_seed(0)
-    state = predictor.initial_state(2)
-    y, _ = predictor.predict(torch.rand(2, 3, IN_DIM, generator=g), state)
-    assert y.shape == (2, 3, out_dim)
-    error, _ = predictor.learn(torch.rand(2, IN_DIM, generator=g), torch.rand(2, out_dim, generator=g), state)
-    assert error.shape == (2,) and torch.isfinite(error).all()
-
-
-def test_new_options_are_there():
-    assert {"mlp", "gru", "lstm", "rls", "ensemble"} <= set(OPTIONS)
-    assert {"elman", "gru", "lstm", "mlp"} <= set(WITH_OPTIMIZER)
-
-
-@pytest.mark.parametrize("option", OPTIONS)
-def test_predictor_option_builds_for_every_device(option):
-    cfg, agent = built([f"predictor={option}"])
-    cls = hydra.utils.get_class(cfg.predictor._target_)
-    assert issubclass(cls, Predictor)
-    for device, out_dim in OUT_DIMS.items():
-        predictor = getattr(agent.predictors, device)
-        assert type(predictor) is cls
-        assert (predictor.agents, predictor.in_dim, predictor.out_dim) == (2, IN_DIM, out_dim)
-        for key, value in cfg.predictor.items():  # the config's values reached the predictor
-            if key == "members":
-                assert len(predictor.members) == value
-            elif not str(key).startswith("_") and key not in ("member", "optimizer"):
-                assert getattr(predictor, str(key)) == value, key
-        exercise(predictor, out_dim)
-
-
-@pytest.mark.parametrize("option", [o for o in OPTIONS if o != "ensemble"])
-def test_ensemble_of_every_option_builds(option):
-    cfg, agent = built(["predictor=ensemble", f"predictor@predictor.member={option}"])
-    member_cls = hydra.utils.get_class(cfg.predictor.member._target_)
-    assert member_cls is hydra.utils.get_class(OmegaConf.load(CONF / "predictor" / f"{option}.yaml")._target_)
-    assert set(agent.disagreement()) == {f"disagreement_{d}" for d in OUT_DIMS}
-    for device, out_dim in OUT_DIMS.items():
-        predictor = getattr(agent.predictors, device)
-        assert type(predictor) is Ensemble
-        assert len(predictor.members) == cfg.predictor.members
-        for member in predictor.members:
-            assert type(member) is member_cls
-            assert (member.agents, member.in_dim, member.out_dim) == (2, IN_DIM, out_dim)
-        exercise(predictor, out_dim)
-        assert predictor.disagreement.shape == (2,)
-
-
-@pytest.mark.parametrize("ensemble", [False, True], ids=["alone", "ensemble"])
-@pytest.mark.parametrize("option", WITH_OPTIMIZER)
-def test_optimizer_override(option, ensemble):
-    if ensemble:
-        overrides = ["predictor=ensemble", f"predictor@predictor.member={option}"]
-        overrides.append(f"predictor.member.optimizer={ADAM_OVERRIDE}")
-    else:
-        overrides = [f"predictor={option}", f"predictor.optimizer={ADAM_OVERRIDE}"]
-    _, agent = built(overrides)
-    for device, out_dim in OUT_DIMS.items():
-        predictor = getattr(agent.predictors, device)
-        for network in predictor.members if ensemble else [predictor]:
-            assert isinstance(network.optimizer, torch.optim.Adam)
-            assert network.optimizer.param_groups[0]["lr"] == 0.01
-        exercise(predictor, out_dim)
