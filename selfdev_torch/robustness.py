@@ -392,16 +392,16 @@ def _landscape(agent: Any, env: Any, step: int, radius: float) -> Landscape:
     actuation = agent.actuation
     commands = actuation.generator.generate(1, agent.rng)
     if actuation.reachable:
-        low, high = agent.reach()
+        low, high = agent.normalisation.reach(agent.s)
         commands = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
     predicted = actuation.anticipate(
         commands, agent.s, agent.motiv, agent.predictors, agent.states, agent.motivation.reward
     )[0]
-    in_units = agent.low[:2] + commands[0] * agent.span[:2]
+    in_units = agent.normalisation.motor_units(commands[0])
     true = []
     for n in range(commands.shape[1]):
         world = copy.deepcopy(env)
-        s_next = agent.normalise_sensory(world.step(in_units[n : n + 1])[0])
+        s_next = agent.normalisation.sensory(world.step(in_units[n : n + 1])[0])
         sm = torch.cat([commands[:, n], agent.s], -1)
         error, _ = copy.deepcopy(agent.predictors.s).learn(sm, s_next, agent.states.s)
         motiv = copy.deepcopy(agent.motivation).update(sm, s_next, error)
@@ -412,7 +412,8 @@ def _landscape(agent: Any, env: Any, step: int, radius: float) -> Landscape:
     if memory is not None:
         count = agent.predictors.motiv.count
         near = int((memory[0, :count, 2:] - agent.s[0]).norm(dim=-1).lt(radius).sum())
-    head = agent.low[4:] + agent.s[0, 2:] * agent.span[4:]
+    norm = agent.normalisation
+    head = norm.low[4:] + agent.s[0, 2:] * norm.span[4:]
     return Landscape(
         step,
         (float(head[0]), float(head[1])),
