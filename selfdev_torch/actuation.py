@@ -101,11 +101,11 @@ class Actuation:
         head within its limits; used when ``reachable``.
         """
         commands = self.generator.generate(sensory.shape[0], rng)  # (A, N, 2)
+        copies = None
         if self.reachable and bounds is not None:
-            low, high = bounds
-            commands = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
+            commands, copies = clip_to_reach(commands, *bounds)
         returns = self.anticipate(commands, sensory, motiv, predictors, states, reward)
-        choice = self.select(returns, rng)
+        choice = self.select(returns, rng, copies)
         agent = torch.arange(sensory.shape[0], device=sensory.device)
         return commands[agent, choice], returns[agent, choice]
 
@@ -138,16 +138,35 @@ class Actuation:
             x = torch.cat([m_hat, s_hat], dim=-1)
         return total
 
-    def select(self, returns: Tensor, rng: AgentRNG) -> Tensor:
-        """Selection: argmax over candidates, ties broken at random; ``(A, N)`` → ``(A,)``."""
+    def select(self, returns: Tensor, rng: AgentRNG, copies: Tensor | None = None) -> Tensor:
+        """Selection: argmax over candidates, ties broken at random; ``(A, N)`` → ``(A,)``.
+
+        ``copies (A, N)`` marks candidates that repeat an earlier one (after clipping): they
+        take no part, so that a tie is broken uniformly over distinct commands rather than in
+        favour of the command many candidates were clipped onto.
+        """
+        lottery = rng.uniform((returns.shape[1],))
+        if copies is not None:
+            returns = returns.masked_fill(copies, -torch.inf)
+            lottery = lottery.masked_fill(copies, -1.0)
         best = returns.max(-1, keepdim=True).values
         tied = returns >= best - self.tie_tolerance
-        lottery = rng.uniform((returns.shape[1],))
         choice = torch.where(tied, lottery, -1.0).argmax(-1)
         if self.epsilon > 0.0:
             explore = rng.uniform(()) < self.epsilon
             choice = torch.where(explore, lottery.argmax(-1), choice)
         return choice
+
+
+def clip_to_reach(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, Tensor]:
+    """Candidates ``(A, N, 2)`` clipped to ``[low, high] (A, 2)``, and ``(A, N)`` True where a
+    clipped candidate equals an earlier one (every command pushing into a limit becomes the
+    same move, the one that stops at it)."""
+    clipped = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
+    same = (clipped[:, :, None, :] == clipped[:, None, :, :]).all(-1)  # (A, N, N)
+    n = clipped.shape[1]
+    earlier = torch.ones(n, n, dtype=torch.bool, device=clipped.device).tril(-1)
+    return clipped, (same & earlier).any(-1)
 
 
 def _predict(predictor: Predictor, x: Tensor, state: State) -> tuple[Tensor, State]:

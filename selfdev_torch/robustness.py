@@ -55,14 +55,7 @@ def run_population(
     recorder = Recorder(agents, preset.steps, device, cfg.log.flush_every)
     Simulation(agent, env, seed).run(preset.steps, recorder, progress=False)
     recorder.flush()
-    return recorder.trajectory(), scene_of(env)
-
-
-def scene_of(env: Any) -> Scene:
-    """What the checks need of an environment: its head limits, initial head, light period, maxima."""
-    maxima = env.maxima().cpu().numpy() if hasattr(env, "maxima") else None
-    period = round(2 * math.pi / abs(env.delta)) if getattr(env, "delta", 0) else Scene.light_period
-    return Scene(tuple(env.pan_limits), tuple(env.tilt_limits), tuple(env.initial_head), maxima, period)
+    return recorder.trajectory(), Scene.of(env)
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -253,20 +246,28 @@ def _aibo(t: dict[str, np.ndarray], scene: Scene, result: Result) -> None:
     held = np.array([int((m.dwell >= 20).sum()) for m in found])
     switches = np.array([m.switches for m in found])
     quarter = result.steps // 4
-    rises = {
-        key: (float(t[key][:, 1:quarter].mean()), float(t[key][:, -quarter:].mean())) for key in ("P", "F")
-    }
+    rises = {key: _rise(t[key][:, 1:quarter].mean(1), t[key][:, -quarter:].mean(1)) for key in ("P", "F")}
     limit = result.per_agent["limit_share_run"]
     result.per_agent.update(patches_held=held, switches=switches)
-    result.population.update({f"{key}_first_last_quarter": value for key, value in rises.items()})
-    rise = all(last > first for first, last in rises.values())
+    result.population.update({f"{key}_rise": value for key, value in rises.items()})
+    rise = all(r["rises"] for r in rises.values())
     result.checks += [
         Check("not_at_limit", "at most 20% of the run pressed on a head limit", limit <= 0.2, 1.0),
         Check("holds_and_moves", "holds >= 2 light maxima (>= 20 settled steps each) and moves between "
               "them", (held >= 2) & (switches >= 1), 1.0),
-        Check("p_and_f_rise", "P and F rise from the first quarter to the last (means over agents)",
+        Check("p_and_f_rise", "P and F rise from the first quarter to the last: the mean over agents "
+              "of the rise exceeds twice its standard error (one verdict for the population)",
               np.full(result.agents, rise), 1.0),
     ]
+
+
+def _rise(first: np.ndarray, last: np.ndarray) -> dict[str, Any]:
+    """The first- and last-quarter means over agents, and whether the paired rise is more than
+    twice its standard error (a rise of 0.001 in P is no rise)."""
+    change = last - first
+    error = change.std(ddof=1) / math.sqrt(len(change)) if len(change) > 1 else 0.0
+    return {"first": float(first.mean()), "last": float(last.mean()),
+            "rises": bool(change.mean() > 2 * error and change.mean() > 0)}
 
 
 EVALUATORS = {
@@ -335,8 +336,8 @@ def figures_line(result: dict[str, Any]) -> str:
     if "patches_held" in per_agent:
         held = np.asarray(per_agent["patches_held"])
         parts.append(f"maxima held per agent {held.min()}–{held.max()} (mean {held.mean():.1f})")
-        for key, (first, last) in result["population"].items():
-            parts.append(f"{key.split('_')[0]} {first:.3f} → {last:.3f}")
+        for key, rise in result["population"].items():
+            parts.append(f"{key.split('_')[0]} {rise['first']:.3f} → {rise['last']:.3f} (first → last quarter)")
     run_limit = np.asarray(per_agent["limit_share_run"], dtype=float)
     parts.append(f"time at a limit over the whole run: max {run_limit.max():.0%}")
     return "; ".join(parts) + "."
@@ -358,6 +359,9 @@ class Landscape:
     chosen: int
     tied: int  # candidates within the tie tolerance of the best predicted reward
     memory_near: int  # Πmotiv prototypes within ``radius`` (normalised) of the current S
+    commands_near: int  # distinct commands (to 0.1 of the range) among those prototypes
+    pushes: np.ndarray  # (N,) bool: the command would take the head beyond a limit
+    at_limit: bool  # the head is within LIMIT_TOLERANCE of a limit
 
 
 def landscapes(
@@ -378,13 +382,13 @@ def landscapes(
     found = []
     for t in range(steps):
         if t in probe:
-            found.append(_landscape(agent, env, t, radius))
+            found.append(_landscape(agent, env, t, radius, Scene.of(env)))
         recorder.record(simulation.step())
     recorder.flush()
     return recorder.trajectory(), found
 
 
-def _landscape(agent: Any, env: Any, step: int, radius: float) -> Landscape:
+def _landscape(agent: Any, env: Any, step: int, radius: float, scene: Scene) -> Landscape:
     import copy
 
     import torch
@@ -408,12 +412,19 @@ def _landscape(agent: Any, env: Any, step: int, radius: float) -> Landscape:
         true.append(float(agent.motivation.reward(motiv, agent.motiv)[0]))
     best = predicted.max()
     memory = getattr(agent.predictors.motiv, "inputs", None)
-    near = 0
+    memory_near = commands_near = 0
     if memory is not None:
-        count = agent.predictors.motiv.count
-        near = int((memory[0, :count, 2:] - agent.s[0]).norm(dim=-1).lt(radius).sum())
+        stored = memory[0, : agent.predictors.motiv.count]
+        close = (stored[:, 2:] - agent.s[0]).norm(dim=-1) < radius
+        memory_near = int(close.sum())
+        commands_near = len(torch.unique(torch.round(stored[close, :2] * 10), dim=0))
     norm = agent.normalisation
     head = norm.low[4:] + agent.s[0, 2:] * norm.span[4:]
+    goal = head.cpu().numpy() + in_units.cpu().numpy()  # (N, 2)
+    low = np.array([scene.pan_limits[0], scene.tilt_limits[0]]) - 1e-3
+    high = np.array([scene.pan_limits[1], scene.tilt_limits[1]]) + 1e-3
+    near = _near_limit(head.cpu().numpy(), scene)
+    pushes = ((goal < low) | (goal > high)).any(-1) & near
     return Landscape(
         step,
         (float(head[0]), float(head[1])),
@@ -422,5 +433,53 @@ def _landscape(agent: Any, env: Any, step: int, radius: float) -> Landscape:
         np.array(true),
         int(predicted.argmax()),
         int((predicted >= best - actuation.tie_tolerance).sum()),
+        memory_near,
+        commands_near,
+        pushes,
         near,
     )
+
+
+def _near_limit(head: np.ndarray, scene: Scene) -> bool:
+    (pan_low, pan_high), (tilt_low, tilt_high) = scene.pan_limits, scene.tilt_limits
+    pan, tilt = head
+    tol = LIMIT_TOLERANCE
+    return bool(pan <= pan_low + tol or pan >= pan_high - tol or tilt <= tilt_low + tol or tilt >= tilt_high - tol)
+
+
+def explain(found: list[Landscape]) -> dict[str, Any]:
+    """What the probed steps show: at a limit, how often the chosen and the truly best commands
+    push into it, how well the predicted rewards rank the candidates, how many tie."""
+    at = [f for f in found if f.at_limit]
+    away = [f for f in found if not f.at_limit]
+
+    def ranks(group: list[Landscape]) -> float:
+        values = [_rank_correlation(f.predicted, f.true) for f in group]
+        return float(np.nanmean(values)) if values else float("nan")
+
+    def share(group: list[Landscape], test: Any) -> float:
+        return float(np.mean([test(f) for f in group])) if group else float("nan")
+
+    return {
+        "probed": len(found),
+        "at_limit": len(at),
+        "first_at_limit": at[0].step if at else -1,
+        "chosen_pushes_at_limit": share(at, lambda f: f.pushes[f.chosen]),
+        "best_pushes_at_limit": share(at, lambda f: f.pushes[int(np.argmax(f.true))]),
+        "chosen_is_best": share(found, lambda f: f.chosen == int(np.argmax(f.true))),
+        "all_tied": share(found, lambda f: f.tied == len(f.predicted)),
+        "rank_correlation_at_limit": ranks(at),
+        "rank_correlation_away": ranks(away),
+        "memory_near_at_limit": share(at, lambda f: f.memory_near),
+        "memory_near_away": share(away, lambda f: f.memory_near),
+        "commands_near_at_limit": share(at, lambda f: f.commands_near),
+        "commands_near_away": share(away, lambda f: f.commands_near),
+    }
+
+
+def _rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's correlation (ties ranked in order); NaN if either is constant."""
+    if np.ptp(a) == 0 or np.ptp(b) == 0:
+        return float("nan")
+    ra, rb = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
+    return float(np.corrcoef(ra, rb)[0, 1])

@@ -1,0 +1,81 @@
+"""The robustness report's measures on hand-made trajectories, and (slow) its verdicts."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from selfdev_torch import robustness
+from selfdev_torch.analysis import Scene
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENE = Scene((-90.0, 90.0), (-45.0, 45.0), (0.0, 0.0), None, 100)
+
+
+def test_wilson_interval_by_hand():
+    # 8 of 10, z = 1.96: centre (0.8 + 0.19208) / 1.38416 = 0.71682, half 0.22838
+    low, high = robustness.wilson(8, 10)
+    assert low == pytest.approx(0.4902, abs=1e-4) and high == pytest.approx(0.9433, abs=1e-4)
+    assert robustness.wilson(32, 32)[1] == 1.0 and robustness.wilson(32, 32)[0] == pytest.approx(0.8928, abs=1e-4)
+    assert robustness.wilson(0, 0) == (0.0, 1.0)
+
+
+def test_at_limit_within_a_degree_of_any_limit():
+    t = {"h_pan": np.array([[0.0, 89.5, -89.0, 10.0]]), "h_tilt": np.array([[0.0, 0.0, 0.0, -44.2]])}
+    assert robustness.at_limit(t, SCENE).tolist() == [[False, True, True, True]]
+
+
+def test_tracking_events_lost_then_regained():
+    steps = np.arange(1000)
+    light = 40 * np.sin(2 * math.pi * steps / 100)
+    head = light.copy()
+    head[400:600] = -90.0  # pinned at a limit for two periods, then tracking again
+    t = {"h_pan": head[None], "light_pan": light[None]}
+    (events,) = robustness.tracking_events(t, 100)
+    assert len(events["lost"]) == 1 and 400 <= events["lost"][0] < 450
+    assert len(events["regained"]) == 1 and 600 <= events["regained"][0] < 700
+
+
+def test_coverage_is_the_visited_share_of_the_pan_range():
+    t = {"h_pan": np.array([[0.0, 45.0, -45.0, 90.0]])}
+    assert robustness.coverage(t, SCENE, 3).tolist() == [0.5]
+    assert robustness.coverage(t, SCENE, 4).tolist() == [0.75]
+
+
+def test_head_stability_check_by_agent():
+    steps = 400
+    still_near = np.zeros(steps)
+    still_far = np.full(steps, 30.0)
+    moving = np.concatenate([np.zeros(200), np.tile([0.0, 2.0], 100)])  # near, but not still
+    pan = np.stack([still_near, still_far, moving])
+    t = {"h_pan": pan, "h_tilt": np.zeros_like(pan), "m_dpan": np.diff(pan, prepend=0, axis=1),
+         "m_dtilt": np.zeros_like(pan)}
+    result = robustness.evaluate("head_stability", t, SCENE).as_dict()
+    check = result["checks"]["stops_near_start"]
+    assert check["passed"] == 1 and check["failing_agents"] == [1, 2]
+    assert result["per_agent"]["stop_distance"] == [0.0, 30.0, 2.0]
+
+
+def test_a_short_population_run_is_evaluated_for_every_preset():
+    for name in ("light_stability", "predictability"):
+        t, scene = robustness.run_population(robustness.Preset(name, 120), 2, 7)
+        result = robustness.evaluate(name, t, scene).as_dict()
+        assert result["agents"] == 2 and result["steps"] == 120
+        assert all(0 <= c["passed"] <= 2 for c in result["checks"].values())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(robustness.PRESETS))
+def test_report_verdicts(name):
+    """docs/robustness.md's verdicts: the preset's population gives the same counts again."""
+    report = json.loads((ROOT / "docs" / "robustness.json").read_text())
+    meta, expected = report["meta"], report["results"][name]
+    t, scene = robustness.run_population(robustness.PRESETS[name], meta["agents"], meta["seed"])
+    result = robustness.evaluate(name, t, scene).as_dict()
+    for key, check in expected["checks"].items():
+        measured = result["checks"][key]
+        assert (measured["passed"], measured["holds"]) == (check["passed"], check["holds"]), key
