@@ -46,13 +46,18 @@ wait_for() {
   echo "$what" >&2
 }
 
-free_port() {
-  python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'
+# two free TCP ports (bound at once, so distinct), for slurmctld and slurmd: clusters can run side by side
+free_ports() {
+  python3 -c 'import socket
+s = [socket.socket() for _ in range(2)]
+for x in s: x.bind(("127.0.0.1", 0))
+print(*(x.getsockname()[1] for x in s))'
 }
 
 write_config() {
-  local dir=$1 cpus memory
+  local dir=$1 cpus memory ctld_port slurmd_port
   cpus=$(nproc)
+  read -r ctld_port slurmd_port < <(free_ports)
   memory=$(awk '/MemTotal/ {print int($2 / 1024 * 0.9)}' /proc/meminfo)  # MB; slurmd drains a node that has less
   mkdir -p "$dir"/{munge,state,spool,log}
   chmod 755 "$dir" "$dir/munge"  # munged wants its socket's folder searchable
@@ -61,8 +66,8 @@ write_config() {
 # written by scripts/slurm_cluster.sh: one node, one partition, no accounting
 ClusterName=selfdev
 SlurmctldHost=$NODE(127.0.0.1)
-SlurmctldPort=$(free_port)
-SlurmdPort=$(free_port)
+SlurmctldPort=$ctld_port
+SlurmdPort=$slurmd_port
 SlurmUser=root
 SlurmdUser=root
 AuthType=auth/munge
@@ -94,14 +99,22 @@ launch() {
   echo "$name $!" >>"$dir/pids"
 }
 
+munge_works() {
+  munge -n --socket="$1/munge/munge.socket" | unmunge --socket="$1/munge/munge.socket"
+}
+
 node_idle() {
   [ "$(sinfo -h -n "$NODE" -o %T 2>/dev/null)" = idle ]
 }
 
+no_jobs() {
+  [ -z "$(squeue -h -o %i)" ]
+}
+
 start() {
   local dir=${1:-}
-  for program in munged mungekey unmunge slurmctld slurmd sinfo sbatch; do
-    command -v "$program" >/dev/null || die "$program not found: apt-get install slurm-wlm munge"
+  for program in munged mungekey unmunge slurmctld slurmd sinfo sbatch python3; do
+    command -v "$program" >/dev/null || die "$program not found (slurm-wlm, munge, python3): apt-get install slurm-wlm munge"
   done
   [ "$(id -u)" -eq 0 ] || die "the cluster's daemons run as root: run this as root"
   [ -n "$dir" ] || dir=$(mktemp -d "${TMPDIR:-/tmp}/selfdev-slurm.XXXXXX")
@@ -117,23 +130,25 @@ start() {
       --socket="$dir/munge/munge.socket" --pid-file="$dir/munge/munged.pid" \
       --seed-file="$dir/munge/munged.seed" --log-file="$dir/log/munged.log"
     wait_for "$TIMEOUT" "munge: credentials encode and decode" \
-      bash -c "munge -n --socket='$dir/munge/munge.socket' | unmunge --socket='$dir/munge/munge.socket'" ||
-      fail "$dir" "munged: no credential (munge -n | unmunge) after ${TIMEOUT}s; see $dir/log/munged.log"
+      munge_works "$dir" ||
+      fail "$dir" "munged: no credential (munge -n | unmunge) after ${TIMEOUT}s" "$dir/log/munged.log"
     launch "$dir" slurmctld slurmctld -D -f "$SLURM_CONF"
     wait_for "$TIMEOUT" "slurmctld: answers" scontrol ping ||
-      fail "$dir" "slurmctld: no answer after ${TIMEOUT}s; see $dir/log/slurmctld.log"
+      fail "$dir" "slurmctld: no answer (scontrol ping) after ${TIMEOUT}s" "$dir/log/slurmctld.log"
     launch "$dir" slurmd slurmd -D -f "$SLURM_CONF"
     trap - ERR
   fi
   wait_for "$TIMEOUT" "node $NODE: idle in partition $PARTITION" node_idle ||
-    fail "$dir" "node $NODE not idle after ${TIMEOUT}s (sinfo: $(sinfo -h -o '%T %E' 2>&1)); see $dir/log/slurmd.log"
+    fail "$dir" "node $NODE not idle after ${TIMEOUT}s (sinfo: $(sinfo -h -o '%T %E' 2>&1))" "$dir/log/slurmd.log"
   echo "export SLURM_CONF=$SLURM_CONF"
 }
 
-# fail DIR MESSAGE: ends what start began, then the one-line error
+# fail DIR MESSAGE LOG: ends what start began; the one-line error, then the end of the daemon's log
 fail() {
   stop "$1" >/dev/null 2>&1 || true
-  die "$2"
+  echo "slurm_cluster.sh: error: $2; the end of $3:" >&2
+  tail -n 20 "$3" | sed 's/^/  /' >&2
+  exit 1
 }
 
 stop() {
@@ -150,7 +165,7 @@ stop() {
   if running "$dir"; then  # its jobs first: slurmd's job steps outlive slurmd
     export SLURM_CONF=$dir/slurm.conf
     scancel --full --partition="$PARTITION" >/dev/null 2>&1 || true
-    wait_for "$TIMEOUT" "jobs: none left" bash -c '[ -z "$(squeue -h -o %i)" ]' ||
+    wait_for "$TIMEOUT" "jobs: none left" no_jobs ||
       echo "slurm_cluster.sh: warning: jobs still queued after ${TIMEOUT}s: $(squeue -h -o %i | tr '\n' ' ')" >&2
   fi
   tac "$dir/pids" | while read -r name pid; do

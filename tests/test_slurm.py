@@ -25,6 +25,7 @@ DAEMONS = ("munged", "slurmctld", "slurmd")
 STEPS = 5
 # what submitit and sacct print on a cluster without accounting (README: Sweeps on a cluster)
 SACCT_NOISE = ("Bypassing sacct error", "Slurm accounting storage is disabled")
+LAUNCHER = ["hydra/launcher=submitit_slurm", "hydra.launcher.partition=debug", "hydra.launcher.timeout_min=5"]
 
 
 def needs(programs: tuple[str, ...]) -> None:
@@ -63,8 +64,7 @@ def slurm_env(tmp_path_factory):
 
 def sweep(args: list[str], folder: Path, env: dict) -> subprocess.CompletedProcess:
     """``selfdev-run -m ARGS`` as SLURM jobs, into ``folder``; stderr without sacct's lines."""
-    launcher = ["hydra/launcher=submitit_slurm", "hydra.launcher.partition=debug", "hydra.launcher.timeout_min=5"]
-    command = [sys.executable, "-m", "selfdev_torch", "-m", *args, *launcher, f"hydra.sweep.dir={folder}"]
+    command = [sys.executable, "-m", "selfdev_torch", "-m", *args, *LAUNCHER, f"hydra.sweep.dir={folder}"]
     result = subprocess.run(command, cwd=folder.parent, env=env, capture_output=True, text=True, timeout=300)
     lines = result.stderr.splitlines()
     result.stderr = "\n".join(line for line in lines if not any(noise in line for noise in SACCT_NOISE))
