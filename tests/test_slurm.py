@@ -59,7 +59,8 @@ def slurm_env(tmp_path_factory):
     try:
         yield {**ENV, "SLURM_CONF": str(folder / "slurm.conf")}
     finally:
-        cluster_script("stop", folder)
+        stopped = cluster_script("stop", folder)
+        assert stopped.returncode == 0, stopped.stderr
 
 
 def sweep(args: list[str], folder: Path, env: dict) -> subprocess.CompletedProcess:
