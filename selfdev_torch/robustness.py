@@ -199,13 +199,15 @@ def _head_stability(t: dict[str, np.ndarray], scene: Scene, result: Result) -> N
     start = np.array(scene.initial_head, dtype=np.float64)
     end = np.stack([t["h_pan"][:, -1], t["h_tilt"][:, -1]], -1)
     distance = np.hypot(*(end - start).T)
-    still = np.abs(np.diff(t["h_pan"][:, -200:], axis=1)).max(1) < 0.5
+    last = slice(-min(200, t["h_pan"].shape[1]), None)
+    spread = np.maximum(np.ptp(t["h_pan"][:, last], axis=1), np.ptp(t["h_tilt"][:, last], axis=1))
+    still = spread <= 2.0
     moving = (np.abs(t["m_dpan"]) > 0.01) | (np.abs(t["m_dtilt"]) > 0.01)
     last_move = np.where(moving.any(1), t["h_pan"].shape[1] - 1 - moving[:, ::-1].argmax(1), 0)
     result.per_agent.update(stop_distance=distance, last_move_step=last_move)
     result.checks += [
-        Check("stops_near_start", "the head stops (no pan move over 0.5 deg in the last 200 steps) "
-              "within 15 deg of its initial position", still & (distance <= 15.0), 0.9),
+        Check("stops_near_start", "the head has stopped (pan and tilt each within a 2° span over the "
+              "last 200 steps) within 15° of its initial position", still & (distance <= 15.0), 0.9),
     ]
 
 

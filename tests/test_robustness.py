@@ -50,14 +50,14 @@ def test_head_stability_check_by_agent():
     steps = 400
     still_near = np.zeros(steps)
     still_far = np.full(steps, 30.0)
-    moving = np.concatenate([np.zeros(200), np.tile([0.0, 2.0], 100)])  # near, but not still
+    moving = np.concatenate([np.zeros(200), np.tile([0.0, 3.0], 100)])  # near, but not still
     pan = np.stack([still_near, still_far, moving])
     t = {"h_pan": pan, "h_tilt": np.zeros_like(pan), "m_dpan": np.diff(pan, prepend=0, axis=1),
          "m_dtilt": np.zeros_like(pan)}
     result = robustness.evaluate("head_stability", t, SCENE).as_dict()
     check = result["checks"]["stops_near_start"]
     assert check["passed"] == 1 and check["failing_agents"] == [1, 2]
-    assert result["per_agent"]["stop_distance"] == [0.0, 30.0, 2.0]
+    assert result["per_agent"]["stop_distance"] == [0.0, 30.0, 3.0]
 
 
 def test_a_short_population_run_is_evaluated_for_every_preset():
