@@ -6,6 +6,9 @@ exactly as the command line does: ``compose_config(["experiment=light_stability"
 
 from __future__ import annotations
 
+import difflib
+import sysconfig
+from collections.abc import Sequence
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
@@ -15,7 +18,43 @@ from omegaconf import DictConfig, OmegaConf
 
 from selfdev_torch.types import ConfigError
 
-CONF = Path(__file__).resolve().parent.parent / "conf"
+
+def conf_candidates() -> list[Path]:
+    """Where the configs may be: ``conf/`` of the checkout beside the package (a clone, an editable
+    install), else the copy a wheel installs as data files, ``<prefix>/share/selfdev_torch/conf``
+    (the environment's prefix, or the user's for ``pip install --user``)."""
+    places = [Path(__file__).resolve().parent.parent / "conf"]
+    schemes = [None] + [s for s in sysconfig.get_scheme_names() if s.endswith("_user")]
+    for scheme in schemes:
+        try:
+            data = sysconfig.get_path("data", scheme) if scheme else sysconfig.get_path("data")
+        except KeyError:
+            continue
+        places.append(Path(data) / "share" / "selfdev_torch" / "conf")
+    return list(dict.fromkeys(places))
+
+
+def find_conf() -> Path:
+    """The first of :func:`conf_candidates` holding ``config.yaml`` (the first one if none does)."""
+    places = conf_candidates()
+    return next((p for p in places if (p / "config.yaml").is_file()), places[0])
+
+
+CONF = find_conf()
+
+
+def check_conf() -> None:
+    """Raises a :class:`ConfigError` naming where the configs were looked for, if they are absent."""
+    if not (CONF / "config.yaml").is_file():
+        looked = ", ".join(str(p) for p in conf_candidates())
+        message = f"the configs are not installed (no config.yaml in: {looked}); reinstall the package"
+        raise ConfigError("conf", message)
+
+
+def did_you_mean(word: str, allowed: Sequence[str]) -> str:
+    """`` (did you mean 'x'?)`` for the closest of ``allowed`` to a misspelled ``word``, else ``""``."""
+    close = difflib.get_close_matches(word, allowed, n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def compose_config(overrides: list[str], with_hydra: bool = False) -> DictConfig:
@@ -23,6 +62,7 @@ def compose_config(overrides: list[str], with_hydra: bool = False) -> DictConfig
 
     ``with_hydra`` keeps the ``hydra`` node (the launcher and its settings).
     """
+    check_conf()
     try:
         with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
             return compose("config", overrides=overrides, return_hydra_config=with_hydra)
@@ -30,7 +70,7 @@ def compose_config(overrides: list[str], with_hydra: bool = False) -> DictConfig
         options = error.options or []
         first = str(error).splitlines()[0]
         group = _group_of(first, overrides)
-        hint = _launcher_hint(group)
+        hint = _launcher_hint(group) or did_you_mean(group.rpartition("=")[2].rpartition("/")[2], options)
         raise ConfigError(group, f"no such option; allowed: {', '.join(options)}{hint}") from None
     except OverrideParseException as error:
         raise ConfigError("command line", f"cannot parse: {str(error).splitlines()[0]}") from None
@@ -69,18 +109,21 @@ def _unknown_key(error: HydraException, overrides: list[str]) -> ConfigError:
     key = text.split("'")[1] if text.count("'") >= 2 else ""
     if not key:
         return ConfigError("command line", text)
-    parent, _, _ = key.rpartition(".")
+    parent, _, name = key.rpartition(".")
     with_hydra = key.startswith("hydra.")
     base = _compose_plain([o for o in overrides if not o.lstrip("+~").startswith(key)], with_hydra)
     node = OmegaConf.select(base, parent) if parent and base is not None else base
     if isinstance(node, DictConfig):
-        allowed = ", ".join(str(k) for k in node if not str(k).startswith("_"))
+        keys = [str(k) for k in node if not str(k).startswith("_")]
+        allowed = ", ".join(keys)
         if parent == "hydra.launcher" and base is not None:
             launcher = base.hydra.runtime.choices.get("hydra/launcher")
             choose = ", ".join(f"hydra/launcher={name}" for name in LAUNCHERS)
             allowed = allowed or f"none (launchers with settings: {choose})"
             return ConfigError(key, f"no such key for hydra/launcher={launcher}; allowed: {allowed}")
-        return ConfigError(key, f"no such key; allowed here: {allowed} (add a new key with +{key}=...)")
+        hint = "" if "=" in name else did_you_mean(name, keys)  # "seed=0,1": a sweep, not a typo
+        hint = hint or f" (add a new key with +{key}=...)"
+        return ConfigError(key, f"no such key; allowed here: {allowed}{hint}")
     return ConfigError(key, f"no such key{f' ({parent} is not set)' if parent else ''}")
 
 

@@ -25,11 +25,10 @@ import torch
 import torch.nn.functional as F
 
 from selfdev_torch import checks
+from selfdev_torch.config import CONF  # relative image paths are also looked up there
 from selfdev_torch.envs.base import Environment
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import ConfigError, Tensor
-
-CONF = Path(__file__).resolve().parents[2] / "conf"  # relative image paths are also looked up here
 
 # The AIBO ERS-210 (Sony's published specifications): camera field of view and head joint ranges.
 ERS210_FOV = (57.6, 47.8)  # horizontal, vertical, degrees
