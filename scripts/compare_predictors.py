@@ -67,28 +67,25 @@ from datetime import datetime
 from pathlib import Path
 
 import numpy as np
-from _comparison import (
-    DEVICE_NAMES,
-    DEVICES,
-    PredictorSpec,
-    area,
-    folder_name,
-    markdown_table,
-    mean_ci,
-    moving_mean,
-    number,
-    options,
-    parse_spec,
-    run_folders,
-    tail_rows,
-    with_ci,
-)
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 
+from selfdev_torch.comparison import (
+    DEVICE_NAMES,
+    PredictorSpec,
+    folder_name,
+    markdown_table,
+    number,
+    options,
+    parse_spec,
+    run_folders,
+    with_ci,
+)
 from selfdev_torch.config import compose_config, sweep_points
 from selfdev_torch.outputs import write_atomic
+from selfdev_torch.predictors.base import DEVICES
+from selfdev_torch.stats import area, mean_ci, running_mean, tail_rows
 from selfdev_torch.types import MOTIVATION, ConfigError, NonFiniteError
 
 PROG = "compare_predictors"
@@ -470,7 +467,7 @@ def plot(groups: list[Group], path: Path, smooth: int | None, yscale: str) -> No
             windows.add(window)
             label = group.predictor + (f" ({group.setting})" if group.setting else "")
             for col, device in enumerate(DEVICES):
-                errors = moving_mean(group.array(f"error_{device}")[:, 1:], window)
+                errors = running_mean(group.array(f"error_{device}")[:, 1:], window)
                 mean, ci = mean_ci(errors)
                 steps = np.arange(1, group.steps)
                 ax = axes[row, col]

@@ -6,6 +6,7 @@ recorded stream exactly, --from-runs and --multirun agreeing with in-process run
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import os
 import subprocess
@@ -16,13 +17,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from selfdev_torch import comparison, stats
+
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
-sys.path.insert(0, str(SCRIPTS))
 
-import _comparison  # noqa: E402
-import compare_predictors  # noqa: E402
-import evaluate_predictors  # noqa: E402
+
+def load_script(name: str):
+    """scripts/<name>.py as a module (the scripts import only the package: no path to add)."""
+    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+compare_predictors = load_script("compare_predictors")
+evaluate_predictors = load_script("evaluate_predictors")
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}  # tiny tensors: extra threads only contend
 STEPS, SEEDS = 30, 2
@@ -205,7 +216,7 @@ def test_replay_reproduces_the_recorded_errors(evaluated, compared, predictor):
         np.testing.assert_allclose(errors[device], recorded[:, 1:], rtol=0, atol=1e-6, err_msg=device)
 
 
-def test_pool_summarises_all_runs_together(compared, in_process, tmp_path):
+def test_pool_summarises_all_runs_together(compared, in_process, tmp_path, capsys):
     args = [compared / "runs" / "familiarity", "--predictors", "last_value", "--devices", "s"]
     assert in_process(evaluate_predictors, *args, "--pool", "--out", tmp_path / "out") == 0
     rows = read_csv(tmp_path / "out" / "summary.csv")
@@ -213,6 +224,11 @@ def test_pool_summarises_all_runs_together(compared, in_process, tmp_path):
         ("all", "recorded", "s", str(2 * SEEDS)),
         ("all", "last_value", "s", str(2 * SEEDS)),
     ]
+    # the folder holds the runs of two predictors: pooled, but not silently
+    assert (
+        "--pool: the runs differ in more than their seeds (predictors Elman, Prototype"
+        in capsys.readouterr().err
+    )
 
 
 def test_a_failed_run_is_listed_and_exits_3(in_process, tmp_path):
@@ -255,7 +271,7 @@ def test_help_lists_every_option(module, in_process, capsys, tmp_path):
     assert len(options) > 5
     for option in options:
         assert option in text, option
-    for predictor in _comparison.options("predictor"):  # the options of conf/predictor/, generically
+    for predictor in comparison.options("predictor"):  # the options of conf/predictor/, generically
         assert predictor in text
     assert not list(tmp_path.iterdir())
 
@@ -281,26 +297,37 @@ def test_mistakes_end_with_one_line_and_no_files(module, args, expected, in_proc
 def test_t_quantiles_and_intervals():
     table = {1: 12.706205, 2: 4.302653, 3: 3.182446, 4: 2.776445, 9: 2.262157, 10: 2.228139, 30: 2.042272}
     for df, value in table.items():
-        assert _comparison.t_quantile(df) == pytest.approx(value, abs=1e-6)
-    assert _comparison.t_quantile(1000) == pytest.approx(1.962339, abs=1e-6)
-    mean, ci = _comparison.mean_ci(np.array([1.0, 3.0]))
+        assert stats.t_quantile(df) == pytest.approx(value, abs=1e-6)
+    assert stats.t_quantile(1000) == pytest.approx(1.962339, abs=1e-6)
+    mean, ci = stats.mean_ci(np.array([1.0, 3.0]))
     assert (mean, ci) == (2.0, pytest.approx(12.706205, abs=1e-6))  # t_{0.975,1} · √2 / √2
-    mean, ci = _comparison.mean_ci(np.array([[0.5, 1.0]]))  # one seed: no interval
+    mean, ci = stats.mean_ci(np.array([[0.5, 1.0]]))  # one seed: no interval
     assert mean.tolist() == [0.5, 1.0] and np.isnan(ci).all()
-    assert _comparison.area(np.array([1.0, 2.0, 3.0])) == 4.0
+    assert stats.area(np.array([1.0, 2.0, 3.0])) == 4.0
+
+
+def test_wilson_interval():
+    """Hand values: 5 of 10 -> (0.2366, 0.7634); the ends stay inside [0, 1] and are exact."""
+    low, high = stats.wilson_interval(5, 10)
+    assert (low, high) == (pytest.approx(0.236593, abs=1e-6), pytest.approx(0.763407, abs=1e-6))
+    assert stats.wilson_interval(0, 10) == (0.0, pytest.approx(0.277533, abs=1e-6))
+    assert stats.wilson_interval(8, 8) == (pytest.approx(0.675592, abs=1e-6), 1.0)
+    assert all(np.isnan(stats.wilson_interval(0, 0)))
+    with pytest.raises(ValueError):
+        stats.wilson_interval(3, 2)
 
 
 def test_predictor_specs():
-    spec = _comparison.parse_spec("elman:hidden=24,optimizer={_target_:torch.optim.Adam,lr:0.01}")
+    spec = comparison.parse_spec("elman:hidden=24,optimizer={_target_:torch.optim.Adam,lr:0.01}")
     assert spec.overrides() == [
         "predictor=elman",
         "predictor.hidden=24",
         "predictor.optimizer={_target_:torch.optim.Adam,lr:0.01}",
     ]
     assert spec.label == "elman:hidden=24,optimizer={_target_:torch.optim.Adam,lr:0.01}"
-    assert _comparison.parse_spec("prototype:+foo=1,~ridge").overrides() == [
+    assert comparison.parse_spec("prototype:+foo=1,~ridge").overrides() == [
         "predictor=prototype",
         "+predictor.foo=1",
         "~predictor.ridge",
     ]
-    assert _comparison.parse_spec("last_value:").label == "last_value"
+    assert comparison.parse_spec("last_value:").label == "last_value"

@@ -1,4 +1,5 @@
-"""What ``evaluate_predictors.py`` and ``compare_predictors.py`` share.
+"""What the predictor comparisons (``scripts/evaluate_predictors.py``, ``scripts/compare_predictors.py``)
+share: predictor specs, error-curve scores, formatting and finding run folders.
 
 - **Predictor specs.** A predictor is named on the command line as an option of
   ``conf/predictor/`` with optional overrides of its arguments::
@@ -12,10 +13,9 @@
   written ``+KEY=VALUE`` adds an argument the option's file does not set, ``~KEY`` removes one.
   The spec's label (in tables, CSV files and figure legends) is the spec as written, without
   spaces.
-- **Statistics.** 95% confidence intervals over ``n`` seeds (agents) are ``mean ± t·sd/√n``
-  with ``t`` the 0.975 quantile of Student's t with ``n − 1`` degrees of freedom, computed
-  exactly (:func:`t_quantile`); for ``n = 1`` the interval is undefined: its half-width is NaN,
-  written ``nan`` in CSV files and left out (no ``±``) in tables.
+- **Statistics** (:mod:`selfdev_torch.stats`): 95% confidence intervals over ``n`` seeds
+  (agents) are ``mean ± t·sd/√n``; for ``n = 1`` the half-width is NaN, written ``nan`` in CSV
+  files and left out (no ``±``) in tables.
 - **Error curves.** Row ``t`` of a trajectory's ``error_*`` arrays is the error made in
   predicting ``M(t)``, ``S(t)``, ``Motiv(t)`` from ``SM(t−1)``; row 0 holds 1 by convention
   (nothing was predicted), so every score here uses rows ``1 … T−1``. The *final* error is the
@@ -26,7 +26,6 @@
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -37,7 +36,6 @@ import numpy as np
 from selfdev_torch.config import CONF
 from selfdev_torch.types import ConfigError
 
-DEVICES = ("m", "s", "motiv")
 DEVICE_NAMES = {"m": "Πm", "s": "Πs", "motiv": "Πmotiv"}
 
 
@@ -111,82 +109,6 @@ def parse_spec(text: str, allowed: Sequence[str] | None = None) -> PredictorSpec
 def folder_name(label: str) -> str:
     """A predictor label as a folder name: characters other than ``A-Za-z0-9._=-`` become ``_``."""
     return re.sub(r"[^A-Za-z0-9._=-]", "_", label)
-
-
-# --- statistics ------------------------------------------------------------------------------
-
-
-def _t_central(t: float, df: int) -> float:
-    """``P(|T| < t)`` for Student's t with ``df`` degrees of freedom (Abramowitz & Stegun 26.7.3-4)."""
-    theta = math.atan(t / math.sqrt(df))
-    sin, cos2 = math.sin(theta), math.cos(theta) ** 2
-    if df % 2 == 0:  # sinθ · (1 + 1/2 cos²θ + 1·3/(2·4) cos⁴θ + ... up to cos^(df−2)θ)
-        total = term = 1.0
-        for k in range(2, df - 1, 2):
-            term *= (k - 1) / k * cos2
-            total += term
-        return sin * total
-    total = 0.0  # 2/π · (θ + sinθ · (cosθ + 2/3 cos³θ + ... up to cos^(df−2)θ))
-    if df > 1:
-        total = term = math.cos(theta)
-        for k in range(3, df - 1, 2):
-            term *= (k - 1) / k * cos2
-            total += term
-    return 2.0 / math.pi * (theta + sin * total)
-
-
-def t_quantile(df: int, level: float = 0.975) -> float:
-    """The ``level`` quantile of Student's t with ``df >= 1`` degrees of freedom (exact, by bisection)."""
-    if df < 1:
-        raise ValueError(f"degrees of freedom must be >= 1, got {df}")
-    central = 2.0 * level - 1.0
-    low, high = 0.0, 1.0
-    while _t_central(high, df) < central:
-        high *= 2.0
-    for _ in range(200):
-        mid = 0.5 * (low + high)
-        if _t_central(mid, df) < central:
-            low = mid
-        else:
-            high = mid
-        if high - low < 1e-12 * high:
-            break
-    return 0.5 * (low + high)
-
-
-def mean_ci(values: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and 95% CI half-width ``t_{0.975, n−1} · sd / √n`` along ``axis`` (NaN for n = 1)."""
-    values = np.asarray(values, dtype=np.float64)
-    n = values.shape[axis]
-    mean = values.mean(axis)
-    if n < 2:
-        return mean, np.full_like(mean, np.nan)
-    return mean, t_quantile(n - 1) * values.std(axis, ddof=1) / math.sqrt(n)
-
-
-def tail_rows(steps: int) -> int:
-    """How many final rows the "final" scores average: the last 10%, at least one (as metrics.json)."""
-    return max(1, steps // 10)
-
-
-def area(errors: np.ndarray) -> np.ndarray:
-    """Trapezoidal area under ``errors (..., n)`` along the last axis, step 1."""
-    errors = np.asarray(errors, dtype=np.float64)
-    if errors.shape[-1] < 2:
-        return np.zeros(errors.shape[:-1])
-    return errors.sum(-1) - 0.5 * (errors[..., 0] + errors[..., -1])
-
-
-def moving_mean(values: np.ndarray, window: int) -> np.ndarray:
-    """Trailing moving mean along the last axis (the first ``window − 1`` points average fewer)."""
-    values = np.asarray(values, dtype=np.float64)
-    if window <= 1:
-        return values
-    cumulative = np.cumsum(values, axis=-1)
-    out = cumulative.copy()
-    out[..., window:] = cumulative[..., window:] - cumulative[..., :-window]
-    counts = np.minimum(np.arange(1, values.shape[-1] + 1), window)
-    return out / counts
 
 
 # --- formatting ------------------------------------------------------------------------------
