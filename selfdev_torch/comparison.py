@@ -26,15 +26,22 @@ share: predictor specs, error-curve scores, formatting and finding run folders.
 
 from __future__ import annotations
 
+import functools
 import re
+import sys
+from collections import defaultdict
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from omegaconf import DictConfig, OmegaConf
 
-from selfdev_torch.config import CONF
-from selfdev_torch.types import ConfigError
+from selfdev_torch.config import CONF, compose_config
+from selfdev_torch.predictors.base import DEVICES
+from selfdev_torch.runs import load_run
+from selfdev_torch.stats import area, mean_ci, tail_rows
+from selfdev_torch.types import MOTIVATION, ConfigError
 
 DEVICE_NAMES = {"m": "Πm", "s": "Πs", "motiv": "Πmotiv"}
 
@@ -159,3 +166,154 @@ def run_folders(paths: Iterable[Path], require_trajectory: bool = True) -> list[
     if not unique:
         raise ConfigError(", ".join(map(str, paths)), "no run folder (with trajectory.npz) found")
     return unique
+
+
+# --- reading and grouping run folders ----------------------------------------------------------
+
+DEFAULT_EXPERIMENT = "default"  # a run of the root config alone, no preset
+IGNORED = {"agents", "seed", "device", "threads", "name"}  # do not change what a run computes
+
+
+@dataclass
+class RunInfo:
+    """What a run folder says about itself."""
+
+    folder: Path
+    experiment: str
+    predictor: str
+    setting: str  # the overrides that are neither predictor, experiment nor seeds
+    cfg: DictConfig
+    trajectory: dict[str, np.ndarray] | None = None
+    metrics: dict | None = None
+
+
+def describe(overrides: list[str] | None, cfg: DictConfig) -> tuple[str, str, str]:
+    """``(experiment, predictor label, other overrides)`` of a run, from its overrides and config."""
+    experiment: str | None = None
+    name: str | None = None
+    params: list[tuple[str, str | None]] = []
+    rest: list[str] = []
+    own: dict[str, list] = defaultdict(lambda: [None, []])  # device -> [name, params]
+    for line in overrides or []:
+        sign = line[0] if line[:1] in ("+", "~") else ""
+        key, equals, text = line[len(sign) :].partition("=")
+        value = text if equals else None
+        if key == "experiment":
+            experiment = value
+        elif key == "predictor":
+            name = value
+        elif key.startswith("predictor."):
+            params.append((sign + key.removeprefix("predictor."), value))
+        elif key.startswith("predictor@predictors."):
+            own[key.removeprefix("predictor@predictors.")][0] = value
+        elif key.startswith("predictors."):
+            device, _, argument = key.removeprefix("predictors.").partition(".")
+            own[device][1].append((sign + argument, value))
+        elif key in IGNORED or key == "steps" or key.startswith(("log.", "hydra")):
+            continue
+        else:
+            rest.append(line)
+    if experiment is None:
+        known = overrides is None and cfg.get("name") in options("experiment")
+        experiment = cfg.get("name") if known else DEFAULT_EXPERIMENT
+    label = PredictorSpec(name or _option_of(cfg.predictor, params), tuple(params)).label
+    for device in DEVICES:
+        if device in own:
+            device_name = own[device][0] or _option_of(cfg.predictors[device], own[device][1])
+            label += f" [{device}: {PredictorSpec(device_name, tuple(own[device][1])).label}]"
+    return experiment, label, " ".join(rest)
+
+
+def _option_of(node: DictConfig, params: list) -> str:
+    """The option of conf/predictor/ that, with ``params``, composes to ``node`` (else the first
+    with the same ``_target_``, else the target's class name)."""
+    return _option_of_yaml(OmegaConf.to_yaml(node), tuple(params))
+
+
+@functools.cache
+def _option_of_yaml(text: str, params: tuple) -> str:
+    node = OmegaConf.create(text)
+    assert isinstance(node, DictConfig)
+    wanted, same_target = OmegaConf.to_container(node), []
+    for option in options("predictor"):
+        try:
+            composed = compose_config(PredictorSpec(option, tuple(params)).overrides()).predictor
+        except ConfigError:
+            continue
+        if OmegaConf.to_container(composed) == wanted:
+            return option
+        if composed.get("_target_") == node.get("_target_"):
+            same_target.append(option)
+    return same_target[0] if same_target else str(node.get("_target_", "unknown")).rsplit(".", 1)[-1]
+
+
+def read_run(folder: Path) -> RunInfo:
+    """A run folder's description; its trajectory and metrics when complete (:func:`load_run`)."""
+    overrides_file = folder / ".hydra" / "overrides.yaml"
+    overrides = list(OmegaConf.load(overrides_file)) if overrides_file.is_file() else None
+    if (folder / "trajectory.npz").is_file() and (folder / "metrics.json").is_file():
+        run = load_run(folder)
+        return RunInfo(folder, *describe(overrides, run.cfg), run.cfg, run.trajectory, run.metrics)
+    cfg = OmegaConf.load(folder / ".hydra" / "config.yaml")
+    assert isinstance(cfg, DictConfig)
+    return RunInfo(folder, *describe(overrides, cfg), cfg)
+
+
+@dataclass
+class Group:
+    """The runs of one experiment, predictor, setting and length: their agents are its seeds."""
+
+    experiment: str
+    predictor: str
+    setting: str
+    steps: int
+    seeds: list[int] = field(default_factory=list)
+    arrays: dict[str, list[np.ndarray]] = field(default_factory=lambda: defaultdict(list))
+    agent_steps: int = 0
+    wall_s: float = 0.0
+
+    def add(self, run: RunInfo) -> None:
+        assert run.trajectory is not None and run.metrics is not None
+        agents = run.trajectory["h_pan"].shape[0]
+        keep = []
+        for i in range(agents):
+            seed = int(run.cfg.seed) + i
+            if seed in self.seeds:
+                print(f"warning: {run.folder}: seed {seed} met twice; counted once", file=sys.stderr)
+            else:
+                self.seeds.append(seed)
+                keep.append(i)
+        for key in (*MOTIVATION, *(f"error_{d}" for d in DEVICES)):
+            self.arrays[key].append(run.trajectory[key][keep])
+        self.agent_steps += run.metrics["agents"] * run.metrics["steps"]
+        self.wall_s += run.metrics["wall_s"]
+
+    def array(self, key: str) -> np.ndarray:
+        return np.concatenate(self.arrays[key])  # (seeds, steps)
+
+
+def group_runs(runs: list[RunInfo]) -> list[Group]:
+    groups: dict[tuple, Group] = {}
+    for run in runs:
+        if run.trajectory is None:
+            continue
+        steps = run.trajectory["h_pan"].shape[1]
+        key = (run.experiment, run.predictor, run.setting, steps)
+        groups.setdefault(key, Group(*key)).add(run)
+    return [groups[key] for key in sorted(groups)]
+
+
+def statistics(group: Group) -> dict:
+    """Final error and AUC per device, final motivation values: mean and CI over seeds."""
+    tail = tail_rows(group.steps)
+    out: dict = {"devices": {}, "motivation": {}, "seeds": len(group.seeds)}
+    for device in DEVICES:
+        errors = group.array(f"error_{device}")
+        out["devices"][device] = {
+            "final": mean_ci(errors[:, -tail:].mean(1)),
+            "auc": mean_ci(area(errors[:, 1:])),
+        }
+    for key in MOTIVATION:
+        out["motivation"][key] = mean_ci(group.array(key)[:, -tail:].mean(1))
+    out["agent_steps_per_s"] = group.agent_steps / group.wall_s if group.wall_s > 0 else float("nan")
+    return out

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from selfdev_torch import comparison, stats
+from selfdev_torch import comparison, comparison_report, stats
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = ROOT / "scripts"
@@ -96,13 +96,13 @@ def test_compare_writes_run_folders(compared):
 
 def test_compare_csv(compared):
     rows = read_csv(compared / "comparison.csv")
-    assert list(rows[0]) == compare_predictors.CSV_COLUMNS
+    assert list(rows[0]) == comparison_report.CSV_COLUMNS
     assert len(rows) == len(EXPERIMENTS) * len(PREDICTORS) * len(DEVICES)
     keys = {(r["experiment"], r["predictor"], r["device"]) for r in rows}
     assert keys == {(e, p, d) for e in EXPERIMENTS for p in PREDICTORS for d in DEVICES}
     for row in rows:
         assert (row["seeds"], row["steps"], row["overrides"]) == (str(SEEDS), str(STEPS), "")
-        values = [float(row[c]) for c in compare_predictors.CSV_COLUMNS[6:]]
+        values = [float(row[c]) for c in comparison_report.CSV_COLUMNS[6:]]
         assert np.isfinite(values).all(), row
         assert 0 <= float(row["P"]) <= 1 and float(row["agent_steps_per_s"]) > 0
     curves = read_csv(compared / "curves.csv")
@@ -157,7 +157,7 @@ def test_multirun_equals_the_population_run(compared):
     rows = read_csv(out / "comparison.csv")
     assert len(rows) == len(DEVICES)
     for row in rows:
-        for column in compare_predictors.CSV_COLUMNS[4:-1]:
+        for column in comparison_report.CSV_COLUMNS[4:-1]:
             assert float(row[column]) == pytest.approx(float(population[row["device"]][column]), abs=1e-5)
 
 
