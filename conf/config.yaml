@@ -1,4 +1,5 @@
-# selfdev_torch: the root config. Every group mirrors a part of the architecture (DESIGN.md §5).
+# selfdev_torch: the root config. Every group mirrors a part of the architecture
+# (docs/architecture.md, "Configuration").
 defaults:
   - _self_
   - env: sinusoidal_light           # the world: the paper's simulated light (section 3.1)
@@ -14,7 +15,7 @@ defaults:
 
 name: default        # names the run folder: outputs/<name>/<date_time>
 steps: 1000          # time steps t of the run
-agents: 1            # independent agents A; agent i is seeded with seed + i (DESIGN.md §3)
+agents: 1            # independent agents A; agent i is seeded with seed + i (docs/architecture.md)
 seed: 0              # seed of agent 0
 device: cpu          # cpu, cuda or cuda:<index>
 threads: 1           # torch CPU threads; the per-step tensors are small, so 1 is fastest up to a

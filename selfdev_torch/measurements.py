@@ -7,13 +7,12 @@ keep theirs (each run's entry names the command that made it).
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from selfdev_torch.analysis import AVERAGE_WINDOW, jsonable
 from selfdev_torch.experiments import EXPERIMENTS, measure
+from selfdev_torch.outputs import write_atomic
 from selfdev_torch.runs import Run
 
 
@@ -70,11 +69,4 @@ def merged(path: Path, new: dict[str, Any]) -> dict[str, Any]:
 def write(path: Path, new: dict[str, Any]) -> None:
     """Merges ``new`` into ``path`` and writes it atomically (a temporary file, then a rename)."""
     text = json.dumps(merged(path, new), indent=1) + "\n"
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(handle, "w") as file:
-            file.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    write_atomic(path, lambda f: f.write(text.encode()))

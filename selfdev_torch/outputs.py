@@ -1,4 +1,4 @@
-"""Run outputs (DESIGN.md §6): the recorder behind trajectory.npz, metrics.json and tb/."""
+"""Run outputs (docs/architecture.md, "Outputs"): the recorder behind trajectory.npz, metrics.json and tb/."""
 
 from __future__ import annotations
 

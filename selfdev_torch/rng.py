@@ -1,4 +1,4 @@
-"""Per-agent random streams that never depend on each other (DESIGN.md §3).
+"""Per-agent random streams that never depend on each other (docs/architecture.md, "The population rule").
 
 Agent ``i`` of a run with ``seed=s`` draws from a stream keyed by ``s + i`` alone. The streams
 are counter-based: draw number ``c`` of element ``j`` is a hash of ``(key, stream, c, j)``, so

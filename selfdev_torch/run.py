@@ -1,4 +1,7 @@
-"""The runner: builds an agent and an environment from a config and runs them (DESIGN.md §2, §6)."""
+"""The runner: builds an agent and an environment from a config and runs them.
+
+See docs/architecture.md, "One time step" and "Outputs".
+"""
 
 from __future__ import annotations
 
@@ -135,7 +138,7 @@ def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
 
 
 class Simulation:
-    """The closed loop of one population: agent and environment stepping together (DESIGN.md §2)."""
+    """The closed loop of one population: agent and environment stepping together (docs/architecture.md)."""
 
     def __init__(self, agent: Agent, env: Environment, seed: int) -> None:
         self.agent, self.env = agent, env
@@ -144,7 +147,7 @@ class Simulation:
 
     @property
     def keys(self) -> tuple[str, ...]:
-        """The trajectory's arrays: DESIGN.md §6, then ``disagreement_*`` of ensemble devices."""
+        """The trajectory's arrays (docs/architecture.md, "Outputs"), then ``disagreement_*``."""
         return TRAJECTORY_KEYS + tuple(self.agent.disagreement())
 
     def reset(self) -> None:

@@ -1,4 +1,4 @@
-"""Names and shapes shared by every part (DESIGN.md §1).
+"""Names and shapes shared by every part (docs/architecture.md, "Parts and contracts").
 
 Shapes are written as comments: ``A`` agents, ``N`` candidates, ``D`` features.
 """
@@ -21,7 +21,7 @@ MOTIVATION = ("P", "F", "sigma_idpan", "sigma_idtilt", "sigma_hpan", "sigma_htil
 
 DIM_M, DIM_S, DIM_SM, DIM_MOTIV = len(MOTOR), len(SENSORY), len(SENSORIMOTOR), len(MOTIVATION)
 
-# trajectory.npz, in this order (DESIGN.md §6)
+# trajectory.npz, in this order (docs/architecture.md, "Outputs")
 TRAJECTORY_KEYS = (
     *SENSORIMOTOR,
     "light_pan",

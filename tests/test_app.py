@@ -1,6 +1,6 @@
 """The app end to end: every config option builds, every preset runs and writes the outputs of
-DESIGN.md §6, runs are reproducible, a population equals its agents run alone, and the
-command line answers mistakes and NaNs with one line and no files (DESIGN.md §7).
+docs/architecture.md ("Outputs"), runs are reproducible, a population equals its agents run alone, and the
+command line answers mistakes and NaNs with one line and no files ("Errors and bad input").
 """
 
 from __future__ import annotations

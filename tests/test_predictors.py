@@ -1,4 +1,5 @@
-"""The predictors Prototype, Elman and LastValue against the contract of DESIGN.md §4."""
+"""The predictors Prototype, Elman and LastValue against hand-computed values and torch references;
+the contract every predictor shares is tests/test_predictor_contract.py."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""AgentRNG: per-agent counter-based streams that never depend on each other (DESIGN.md §3)."""
+"""AgentRNG: per-agent counter-based streams that never depend on each other (docs/architecture.md,
+"The population rule")."""
 
 from __future__ import annotations
 

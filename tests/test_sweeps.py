@@ -45,7 +45,8 @@ def read_hparams(tb: Path) -> tuple[dict, list[str], EventAccumulator]:
 
 
 def check_run_folder(folder: Path, agents: int, steps: int, hydra: bool = True) -> dict:
-    """A complete run folder (DESIGN.md §6) whose events hold its hparams; returns the hparams."""
+    """A complete run folder (docs/architecture.md, "Outputs") whose events hold its hparams; returns
+    the hparams."""
     with np.load(folder / "trajectory.npz") as data:
         assert set(TRAJECTORY_KEYS) <= set(data.files)
         assert all(data[key].shape == (agents, steps) for key in data.files)

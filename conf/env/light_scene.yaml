@@ -38,7 +38,8 @@ tilt_limits: [-82.0, 43.0]   # head tilt [min, max], degrees
 # Relative command range (eq 2), degrees/step. 3 deg/step is 15 deg/s at the 5 Hz of aibo.yaml:
 # crossing the pan range takes a minute. With the default 7x7 grid (actuation/grid.yaml) the
 # candidates step by 1 deg, finer than a pixel (1.31 deg), so the head can centre a light to the
-# pixel (DESIGN.md section 8: the command set must resolve what the perception resolves).
+# pixel (docs/architecture.md, "Choices that decide the dynamics": the command set must resolve
+# what the perception resolves).
 motor_limits:                # [[min, max] pan, [min, max] tilt], degrees/step
   - [-3.0, 3.0]              # m_dpan [min, max]
   - [-3.0, 3.0]              # m_dtilt [min, max]

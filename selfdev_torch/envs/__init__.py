@@ -1,4 +1,4 @@
-"""Environments: the world the head looks at (DESIGN.md §4)."""
+"""Environments: the world the head looks at (docs/architecture.md, "Parts and contracts")."""
 
 from selfdev_torch.envs.base import Environment
 from selfdev_torch.envs.light_scene import LightScene

@@ -1,4 +1,4 @@
-"""Prediction devices Πm, Πs, Πmotiv (paper section 2.4; DESIGN.md §4).
+"""Prediction devices Πm, Πs, Πmotiv (paper section 2.4; docs/architecture.md, "Parts and contracts").
 
 From the paper: :class:`Prototype` and :class:`Elman`. Beyond it: :class:`GRU`, :class:`LSTM`,
 :class:`MLP`, :class:`RLS` (recursive least squares), :class:`Ensemble` of any of them, and the

@@ -2,7 +2,8 @@
 
 Every weight is one tensor with a leading agent dimension, and each agent's loss only reaches
 its own slice, so elementwise optimizers (SGD, Adam, RMSprop, ...) keep agents independent
-(DESIGN.md §3); optimizers that couple parameters through a global norm would not.
+(docs/architecture.md, "The population rule"); optimizers that couple parameters through a
+global norm would not.
 """
 
 from __future__ import annotations
