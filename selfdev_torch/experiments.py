@@ -15,7 +15,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from selfdev_torch.analysis import Claim, ClaimFunction, Scene, Trajectory
+import numpy as np
+
+from selfdev_torch.analysis import Claim, ClaimFunction, Scene, Trajectory, per_agent
 from selfdev_torch.analysis import scene as sc
 from selfdev_torch.analysis import simulation as sim
 
@@ -149,6 +151,11 @@ EXPERIMENTS: dict[str, Experiment] = {
 def measure(name: str, trajectory: Trajectory, scene: Scene) -> list[Claim]:
     """The claims of experiment ``name`` measured on a run's trajectory, in the registry's order."""
     return [c.measure(trajectory, scene) for c in EXPERIMENTS[name].claims]
+
+
+def verdicts_per_agent(name: str, trajectory: Trajectory, scene: Scene) -> dict[str, np.ndarray]:
+    """Each claim of experiment ``name`` judged on each agent alone: key → ``(A,)`` booleans."""
+    return {c.key: per_agent(c.measure, trajectory, scene) for c in EXPERIMENTS[name].claims}
 
 
 def expected_verdicts() -> dict[str, bool]:

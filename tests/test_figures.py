@@ -198,6 +198,11 @@ def test_per_agent_verdicts():
     from selfdev_torch.analysis.simulation import fig04_F_rises
 
     assert per_agent(fig04_F_rises, trajectory, Scene()).tolist() == [True, False]
+    verdicts = experiments.verdicts_per_agent(
+        "familiarity", {**trajectory, "h_pan": np.zeros((2, steps))}, Scene()
+    )
+    assert verdicts["fig04_F_rises"].tolist() == [True, False]
+    assert verdicts["fig05_covers_pan_range"].tolist() == [False, False]  # a head that never moves
     assert fig04_F_rises(trajectory, Scene()).numbers["ratio"] == pytest.approx(0.3 / 0.15)
 
 
