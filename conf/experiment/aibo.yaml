@@ -7,7 +7,9 @@
 #
 # Measured (8 seeds x 3000 steps, defaults): P 0.973 -> 0.985, F 0.38 -> 0.63, sigma_i 0.96 ->
 # 0.99 (first -> last quarter); the brightest point sits on one patch for long stretches while the
-# head moves ~10-20 deg, and each agent holds 1-5 patches (mean 3.0) for >= 20 steps; but the
+# head moves ~10-20 deg, and each agent holds 1-5 patches (mean 3.0) for >= 20 steps (a stricter
+# count than README's and REPRODUCTION.md's "3-6 of the 7 maxima": those count every stay of >= 5
+# steps within 5 deg of a true maximum, as fig 13 and analysis.find_maxima do); but the
 # patch is held off-centre (|i_dpan| ~ 14 deg on average) and 3 agents in 8 spend over half the
 # run pressed on a head limit. Commands drawn at random instead (all alpha = 0) visit more
 # patches (5.6) and hold each for less time.
