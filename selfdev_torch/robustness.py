@@ -19,6 +19,7 @@ from selfdev_torch.analysis import Scene, correlation, find_maxima, rolling_corr
 from selfdev_torch.config import compose_config
 from selfdev_torch.outputs import Recorder
 from selfdev_torch.run import Simulation, build
+from selfdev_torch.stats import wilson_interval
 
 LIMIT_TOLERANCE = 1.0  # degrees: the head is "at a limit" within this of a pan or tilt limit
 COVERAGE_STEPS = (1000, 3000, 5000)
@@ -56,16 +57,6 @@ def run_population(
     Simulation(agent, env, seed).run(preset.steps, recorder, progress=False)
     recorder.flush()
     return recorder.trajectory(), Scene.of(env)
-
-
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a binomial share ``successes / n`` (95% for ``z = 1.96``)."""
-    if n == 0:
-        return 0.0, 1.0
-    share = successes / n
-    centre = (share + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(share * (1 - share) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def at_limit(t: dict[str, np.ndarray], scene: Scene, tolerance: float = LIMIT_TOLERANCE) -> np.ndarray:
@@ -124,7 +115,7 @@ class Check:
 
     def as_dict(self) -> dict[str, Any]:
         n, k = len(self.passed), int(self.passed.sum())
-        low, high = wilson(k, n)
+        low, high = wilson_interval(k, n)
         return {
             "criterion": self.criterion,
             "agents": n,
@@ -177,8 +168,9 @@ def _light_stability(t: dict[str, np.ndarray], scene: Scene, result: Result) -> 
     pan = correlation(t["h_pan"][:, half:], t["light_pan"][:, half:])
     tilt = correlation(t["h_tilt"][:, half:], t["light_tilt"][:, half:])
     events = tracking_events(t, scene.light_period)
-    for_good = np.array([bool(e["lost"]) and (not e["regained"] or e["regained"][-1] < e["lost"][-1])
-                         for e in events])
+    for_good = np.array(
+        [bool(e["lost"]) and (not e["regained"] or e["regained"][-1] < e["lost"][-1]) for e in events]
+    )
     result.per_agent.update(
         corr_pan_second_half=pan,
         corr_tilt_second_half=tilt,
@@ -188,10 +180,19 @@ def _light_stability(t: dict[str, np.ndarray], scene: Scene, result: Result) -> 
         light_regained_at=[e["regained"] for e in events],
     )
     result.checks += [
-        Check("tracks", "corr(h_pan, light_pan) >= 0.9 and corr(h_tilt, light_tilt) >= 0.8 over the "
-              "second half", (pan >= 0.9) & (tilt >= 0.8), 1.0),
-        Check("never_lost_for_good", "the light, once held (one-period correlation >= 0.9), is not lost "
-              "(< 0.5) without being held again before the end", ~for_good, 1.0),
+        Check(
+            "tracks",
+            "corr(h_pan, light_pan) >= 0.9 and corr(h_tilt, light_tilt) >= 0.8 over the second half",
+            (pan >= 0.9) & (tilt >= 0.8),
+            1.0,
+        ),
+        Check(
+            "never_lost_for_good",
+            "the light, once held (one-period correlation >= 0.9), is not lost "
+            "(< 0.5) without being held again before the end",
+            ~for_good,
+            1.0,
+        ),
     ]
 
 
@@ -206,8 +207,13 @@ def _head_stability(t: dict[str, np.ndarray], scene: Scene, result: Result) -> N
     last_move = np.where(moving.any(1), t["h_pan"].shape[1] - 1 - moving[:, ::-1].argmax(1), 0)
     result.per_agent.update(stop_distance=distance, last_move_step=last_move)
     result.checks += [
-        Check("stops_near_start", "the head has stopped (pan and tilt each within a 2° span over the "
-              "last 200 steps) within 15° of its initial position", still & (distance <= 15.0), 0.9),
+        Check(
+            "stops_near_start",
+            "the head has stopped (pan and tilt each within a 2° span over the "
+            "last 200 steps) within 15° of its initial position",
+            still & (distance <= 15.0),
+            0.9,
+        ),
     ]
 
 
@@ -227,7 +233,9 @@ def _predictability(t: dict[str, np.ndarray], scene: Scene, result: Result) -> N
     result.per_agent["share_at_pan_above_0"] = right
     limit = result.per_agent["limit_share_second_half"]
     result.checks += [
-        Check("both_sides", "between 10% and 90% of the run at pan > 0", (right >= 0.1) & (right <= 0.9), 0.9),
+        Check(
+            "both_sides", "between 10% and 90% of the run at pan > 0", (right >= 0.1) & (right <= 0.9), 0.9
+        ),
         Check("not_at_limit", "at most 20% of the second half at a head limit", limit <= 0.2, 1.0),
     ]
 
@@ -238,7 +246,9 @@ def _familiarity(t: dict[str, np.ndarray], scene: Scene, result: Result) -> None
     final = coverage(t, scene, result.steps)
     limit = result.per_agent["limit_share_second_half"]
     result.checks += [
-        Check("covers_pan_range", f"covers >= 90% of the pan range by step {result.steps}", final >= 0.9, 0.9),
+        Check(
+            "covers_pan_range", f"covers >= 90% of the pan range by step {result.steps}", final >= 0.9, 0.9
+        ),
         Check("not_at_limit", "at most 20% of the second half at a head limit", limit <= 0.2, 1.0),
     ]
 
@@ -255,11 +265,19 @@ def _aibo(t: dict[str, np.ndarray], scene: Scene, result: Result) -> None:
     rise = all(r["rises"] for r in rises.values())
     result.checks += [
         Check("not_at_limit", "at most 20% of the run pressed on a head limit", limit <= 0.2, 1.0),
-        Check("holds_and_moves", "holds >= 2 light maxima (>= 20 settled steps each) and moves between "
-              "them", (held >= 2) & (switches >= 1), 1.0),
-        Check("p_and_f_rise", "P and F rise from the first quarter to the last: the mean over agents "
-              "of the rise exceeds twice its standard error (one verdict for the population)",
-              np.full(result.agents, rise), 1.0),
+        Check(
+            "holds_and_moves",
+            "holds >= 2 light maxima (>= 20 settled steps each) and moves between them",
+            (held >= 2) & (switches >= 1),
+            1.0,
+        ),
+        Check(
+            "p_and_f_rise",
+            "P and F rise from the first quarter to the last: the mean over agents "
+            "of the rise exceeds twice its standard error (one verdict for the population)",
+            np.full(result.agents, rise),
+            1.0,
+        ),
     ]
 
 
@@ -268,8 +286,11 @@ def _rise(first: np.ndarray, last: np.ndarray) -> dict[str, Any]:
     twice its standard error (a rise of 0.001 in P is no rise)."""
     change = last - first
     error = change.std(ddof=1) / math.sqrt(len(change)) if len(change) > 1 else 0.0
-    return {"first": float(first.mean()), "last": float(last.mean()),
-            "rises": bool(change.mean() > 2 * error and change.mean() > 0)}
+    return {
+        "first": float(first.mean()),
+        "last": float(last.mean()),
+        "rises": bool(change.mean() > 2 * error and change.mean() > 0),
+    }
 
 
 EVALUATORS = {
@@ -326,162 +347,29 @@ def figures_line(result: dict[str, Any]) -> str:
             parts.append(f"pan coverage by step {steps}: mean {values.mean():.0%}, min {values.min():.0%}")
     if "stop_distance" in per_agent:
         distance = np.asarray(per_agent["stop_distance"], dtype=float)
-        parts.append(f"stop distance from the start: median {np.median(distance):.1f}°, max {distance.max():.1f}°")
+        parts.append(
+            f"stop distance from the start: median {np.median(distance):.1f}°, max {distance.max():.1f}°"
+        )
     if "light_lost_at" in per_agent:
         lost = [len(e) for e in per_agent["light_lost_at"]]
         regained = [len(e) for e in per_agent["light_regained_at"]]
         first = [e[0] for e in per_agent["light_lost_at"] if e]
         when = f", first losses at steps {sorted(first)[:8]}" if first else ""
-        parts.append(f"light lost {sum(lost)} times by {sum(1 for n in lost if n)} agents, regained {sum(regained)} times{when}")
+        parts.append(
+            f"light lost {sum(lost)} times by {sum(1 for n in lost if n)} agents, "
+            f"regained {sum(regained)} times{when}"
+        )
         corr = np.asarray(per_agent["corr_pan_second_half"], dtype=float)
-        parts.append(f"corr pan min {corr.min():.3f}, tilt min {np.min(per_agent['corr_tilt_second_half']):.3f}")
+        parts.append(
+            f"corr pan min {corr.min():.3f}, tilt min {np.min(per_agent['corr_tilt_second_half']):.3f}"
+        )
     if "patches_held" in per_agent:
         held = np.asarray(per_agent["patches_held"])
         parts.append(f"maxima held per agent {held.min()}–{held.max()} (mean {held.mean():.1f})")
         for key, rise in result["population"].items():
-            parts.append(f"{key.split('_')[0]} {rise['first']:.3f} → {rise['last']:.3f} (first → last quarter)")
+            parts.append(
+                f"{key.split('_')[0]} {rise['first']:.3f} → {rise['last']:.3f} (first → last quarter)"
+            )
     run_limit = np.asarray(per_agent["limit_share_run"], dtype=float)
     parts.append(f"time at a limit over the whole run: max {run_limit.max():.0%}")
     return "; ".join(parts) + "."
-
-
-# ---------------------------------------------------------------------------------------------
-# why the limits attract: what one agent predicts and selects on chosen steps
-
-
-@dataclass
-class Landscape:
-    """One agent's candidates at one step: commands, predicted and true anticipated rewards."""
-
-    step: int
-    head: tuple[float, float]
-    commands: np.ndarray  # (N, 2) in degrees, as executed (after any clipping to the reach)
-    predicted: np.ndarray  # (N,) the reward anticipated through the devices (T = 1)
-    true: np.ndarray  # (N,) the reward the same command would really have brought
-    chosen: int
-    tied: int  # candidates within the tie tolerance of the best predicted reward
-    memory_near: int  # Πmotiv prototypes within ``radius`` (normalised) of the current S
-    commands_near: int  # distinct commands (to 0.1 of the range) among those prototypes
-    pushes: np.ndarray  # (N,) bool: the command would take the head beyond a limit
-    at_limit: bool  # the head is within LIMIT_TOLERANCE of a limit
-
-
-def landscapes(
-    preset: str, seed: int, steps: int, probe: list[int], overrides: tuple[str, ...] = (), radius: float = 0.05
-) -> tuple[dict[str, np.ndarray], list[Landscape]]:
-    """Runs one agent (seed ``seed``) of ``preset`` and records :class:`Landscape` at ``probe`` steps.
-
-    The true reward of a candidate is found by stepping copies of the environment, Πs and the
-    motivation with it, so the run itself is untouched (the grid generator draws no random
-    numbers). Horizon 1 only: the anticipated reward is then one evaluation of eq 11.
-    """
-    cfg = compose_config(
-        [f"experiment={preset}", "agents=1", f"steps={steps}", f"seed={seed}", *overrides]
-    )
-    agent, env, device = build(cfg)
-    simulation = Simulation(agent, env, seed)
-    recorder = Recorder(1, steps, device, cfg.log.flush_every)
-    found = []
-    for t in range(steps):
-        if t in probe:
-            found.append(_landscape(agent, env, t, radius, Scene.of(env)))
-        recorder.record(simulation.step())
-    recorder.flush()
-    return recorder.trajectory(), found
-
-
-def _landscape(agent: Any, env: Any, step: int, radius: float, scene: Scene) -> Landscape:
-    import copy
-
-    import torch
-
-    actuation = agent.actuation
-    commands = actuation.generator.generate(1, agent.rng)
-    if actuation.reachable:
-        low, high = agent.normalisation.reach(agent.s)
-        commands = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
-    predicted = actuation.anticipate(
-        commands, agent.s, agent.motiv, agent.predictors, agent.states, agent.motivation.reward
-    )[0]
-    in_units = agent.normalisation.motor_units(commands[0])
-    true = []
-    for n in range(commands.shape[1]):
-        world = copy.deepcopy(env)
-        s_next = agent.normalisation.sensory(world.step(in_units[n : n + 1])[0])
-        sm = torch.cat([commands[:, n], agent.s], -1)
-        error, _ = copy.deepcopy(agent.predictors.s).learn(sm, s_next, agent.states.s)
-        motiv = copy.deepcopy(agent.motivation).update(sm, s_next, error)
-        true.append(float(agent.motivation.reward(motiv, agent.motiv)[0]))
-    best = predicted.max()
-    memory = getattr(agent.predictors.motiv, "inputs", None)
-    memory_near = commands_near = 0
-    if memory is not None:
-        stored = memory[0, : agent.predictors.motiv.count]
-        close = (stored[:, 2:] - agent.s[0]).norm(dim=-1) < radius
-        memory_near = int(close.sum())
-        commands_near = len(torch.unique(torch.round(stored[close, :2] * 10), dim=0))
-    norm = agent.normalisation
-    head = norm.low[4:] + agent.s[0, 2:] * norm.span[4:]
-    goal = head.cpu().numpy() + in_units.cpu().numpy()  # (N, 2)
-    low = np.array([scene.pan_limits[0], scene.tilt_limits[0]]) - 1e-3
-    high = np.array([scene.pan_limits[1], scene.tilt_limits[1]]) + 1e-3
-    near = _near_limit(head.cpu().numpy(), scene)
-    pushes = ((goal < low) | (goal > high)).any(-1) & near
-    return Landscape(
-        step,
-        (float(head[0]), float(head[1])),
-        in_units.cpu().numpy(),
-        predicted.cpu().numpy(),
-        np.array(true),
-        int(predicted.argmax()),
-        int((predicted >= best - actuation.tie_tolerance).sum()),
-        memory_near,
-        commands_near,
-        pushes,
-        near,
-    )
-
-
-def _near_limit(head: np.ndarray, scene: Scene) -> bool:
-    (pan_low, pan_high), (tilt_low, tilt_high) = scene.pan_limits, scene.tilt_limits
-    pan, tilt = head
-    tol = LIMIT_TOLERANCE
-    return bool(pan <= pan_low + tol or pan >= pan_high - tol or tilt <= tilt_low + tol or tilt >= tilt_high - tol)
-
-
-def explain(found: list[Landscape]) -> dict[str, Any]:
-    """What the probed steps show: at a limit, how often the chosen and the truly best commands
-    push into it, how well the predicted rewards rank the candidates, how many tie."""
-    at = [f for f in found if f.at_limit]
-    away = [f for f in found if not f.at_limit]
-
-    def ranks(group: list[Landscape]) -> float:
-        values = [_rank_correlation(f.predicted, f.true) for f in group]
-        return float(np.nanmean(values)) if values else float("nan")
-
-    def share(group: list[Landscape], test: Any) -> float:
-        return float(np.mean([test(f) for f in group])) if group else float("nan")
-
-    return {
-        "probed": len(found),
-        "at_limit": len(at),
-        "first_at_limit": at[0].step if at else -1,
-        "chosen_pushes_at_limit": share(at, lambda f: f.pushes[f.chosen]),
-        "best_pushes_at_limit": share(at, lambda f: f.pushes[int(np.argmax(f.true))]),
-        "chosen_is_best": share(found, lambda f: f.chosen == int(np.argmax(f.true))),
-        "all_tied": share(found, lambda f: f.tied == len(f.predicted)),
-        "rank_correlation_at_limit": ranks(at),
-        "rank_correlation_away": ranks(away),
-        "memory_near_at_limit": share(at, lambda f: f.memory_near),
-        "memory_near_away": share(away, lambda f: f.memory_near),
-        "commands_near_at_limit": share(at, lambda f: f.commands_near),
-        "commands_near_away": share(away, lambda f: f.commands_near),
-    }
-
-
-def _rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
-    """Spearman's correlation (ties ranked in order); NaN if either is constant."""
-    if np.ptp(a) == 0 or np.ptp(b) == 0:
-        return float("nan")
-    ra, rb = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
-    return float(np.corrcoef(ra, rb)[0, 1])

@@ -16,12 +16,11 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENE = Scene((-90.0, 90.0), (-45.0, 45.0), (0.0, 0.0), None, 100)
 
 
-def test_wilson_interval_by_hand():
-    # 8 of 10, z = 1.96: centre (0.8 + 0.19208) / 1.38416 = 0.71682, half 0.22838
-    low, high = robustness.wilson(8, 10)
-    assert low == pytest.approx(0.4902, abs=1e-4) and high == pytest.approx(0.9433, abs=1e-4)
-    assert robustness.wilson(32, 32)[1] == 1.0 and robustness.wilson(32, 32)[0] == pytest.approx(0.8928, abs=1e-4)
-    assert robustness.wilson(0, 0) == (0.0, 1.0)
+def test_check_share_and_interval():
+    check = robustness.Check("k", "c", np.array([True] * 8 + [False] * 2), 0.9).as_dict()
+    # Wilson, 8 of 10, z = 1.96: (0.8 + 0.19208 -+ 0.31616) / 1.38416
+    assert check["interval95"] == pytest.approx([0.4902, 0.9433], abs=1e-4)
+    assert (check["share"], check["holds"], check["failing_agents"]) == (0.8, False, [8, 9])
 
 
 def test_at_limit_within_a_degree_of_any_limit():
@@ -52,8 +51,12 @@ def test_head_stability_check_by_agent():
     still_far = np.full(steps, 30.0)
     moving = np.concatenate([np.zeros(200), np.tile([0.0, 3.0], 100)])  # near, but not still
     pan = np.stack([still_near, still_far, moving])
-    t = {"h_pan": pan, "h_tilt": np.zeros_like(pan), "m_dpan": np.diff(pan, prepend=0, axis=1),
-         "m_dtilt": np.zeros_like(pan)}
+    t = {
+        "h_pan": pan,
+        "h_tilt": np.zeros_like(pan),
+        "m_dpan": np.diff(pan, prepend=0, axis=1),
+        "m_dtilt": np.zeros_like(pan),
+    }
     result = robustness.evaluate("head_stability", t, SCENE).as_dict()
     check = result["checks"]["stops_near_start"]
     assert check["passed"] == 1 and check["failing_agents"] == [1, 2]
