@@ -34,7 +34,8 @@ def markdown(
         f"Made by `{meta['command']}`: each preset runs as one population of {meta['agents']} agents "
         f"(seeds {meta['seed']}–{meta['seed'] + meta['agents'] - 1}, which the tests do not use), for the "
         "steps given per preset. A share is the fraction of agents for which the check holds, with a "
-        f"Wilson 95% interval. The head is *at a limit* within 1° of a pan or tilt limit. {meta.get('note', '')}",
+        f"Wilson 95% interval. The head is *at a limit* within 1° of a pan or tilt limit."
+        f" {meta.get('note', '')}",
         "",
         "![robustness](figures/robustness.png)",
         "",
