@@ -76,7 +76,7 @@ class Actuation:
         generator: Callable[[int], CandidateGenerator] = GridCandidates,
         epsilon: float = 0.0,
         tie_tolerance: float = 1e-6,
-        reachable: bool = False,
+        reachable: bool = True,
     ) -> None:
         self.candidates = checks.integer("candidates", candidates, 1)
         self.horizon = checks.integer("horizon", horizon, 1)

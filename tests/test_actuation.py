@@ -313,3 +313,61 @@ def test_act_with_random_candidates_picks_the_best_drawn_one():
     best = drawn[..., 0].argmax(-1)  # R = P^ = m_dpan
     assert torch.equal(command, drawn[torch.arange(2), best])
     assert_close(expected, drawn[torch.arange(2), best, 0])
+
+
+# --------------------------------------------------------------------------------------------
+# the head's reach (actuation.reachable)
+# --------------------------------------------------------------------------------------------
+
+
+def test_reach_of_a_head_at_its_limits_by_hand():
+    from selfdev_torch.agent import Normalisation
+
+    # motor [-3, 3] deg; head pan [-90, 90], tilt [-45, 45]
+    motor = torch.tensor([[-3.0, 3.0], [-3.0, 3.0]])
+    sensory = torch.tensor([[-130.0, 130.0], [-65.0, 65.0], [-90.0, 90.0], [-45.0, 45.0]])
+    norm = Normalisation(motor, sensory, torch.device("cpu"))
+    s = norm.sensory(torch.tensor([[0.0, 0.0, 89.0, -45.0]]))  # 1 deg from +pan, at -tilt
+    low, high = norm.reach(s)
+    # pan: moves of -179 .. +1 deg -> (m + 3) / 6; tilt: 0 .. 90 deg
+    assert_close(low, torch.tensor([[(-179.0 + 3) / 6, 0.5]]))
+    assert_close(high, torch.tensor([[4 / 6, (90.0 + 3) / 6]]))
+
+
+def test_clipping_to_the_reach_collapses_pushes_into_one_candidate():
+    from selfdev_torch.actuation import clip_to_reach
+
+    grid = GridCandidates(9).generate(1, rng_for(1))  # pan, tilt in {0, 0.5, 1}
+    low, high = torch.tensor([[0.0, 0.5]]), torch.tensor([[1.0, 1.0]])  # no move below tilt 0.5
+    clipped, copies = clip_to_reach(grid, low, high)
+    assert (clipped[0, :, 1] >= 0.5).all()
+    # tilt 0 and 0.5 collapse for each pan: 3 copies, the distinct commands are 6
+    assert copies.sum() == 3 and len(torch.unique(clipped[0][~copies[0]], dim=0)) == 6
+
+
+def test_a_tie_is_broken_over_distinct_commands_not_over_copies():
+    actuation = make(4, 1)
+    returns = torch.zeros(2000, 4)  # every candidate tied
+    copies = torch.tensor([False, True, True, False]).expand(2000, 4)  # 1 and 2 repeat 0
+    chosen = actuation.select(returns, rng_for(2000), copies)
+    counts = torch.bincount(chosen, minlength=4)
+    assert counts[1] == 0 and counts[2] == 0
+    assert abs(counts[0].item() - 1000) < 100 and abs(counts[3].item() - 1000) < 100
+
+
+def test_reachable_agent_never_commands_past_a_limit():
+    from selfdev_torch.config import compose_config
+    from selfdev_torch.outputs import Recorder
+    from selfdev_torch.run import Simulation, build
+
+    cfg = compose_config(["experiment=predictability", "agents=4", "steps=300", "seed=11"])
+    agent, env, device = build(cfg)
+    recorder = Recorder(4, 300, device, 100)
+    Simulation(agent, env, 11).run(300, recorder, progress=False)
+    recorder.flush()
+    t = recorder.trajectory()
+    goal_pan, goal_tilt = t["h_pan"] + t["m_dpan"], t["h_tilt"] + t["m_dtilt"]
+    assert (goal_pan.min() >= -90 - 1e-3) and (goal_pan.max() <= 90 + 1e-3)
+    assert (goal_tilt.min() >= -45 - 1e-3) and (goal_tilt.max() <= 45 + 1e-3)
+    # so the next head position is the commanded one: the SM record is the move made
+    assert abs(t["h_pan"][:, 1:] - goal_pan[:, :-1]).max() < 1e-3

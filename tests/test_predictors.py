@@ -103,13 +103,24 @@ def test_prototype_inverse_distance_weighted_k_nearest():
 
 
 def test_prototype_full_memory_replaces_nearest():
-    predictor = build(Prototype, 1, capacity=2, k=1)
+    predictor = build(Prototype, 1, capacity=2, k=1, replace="nearest")
     predictor.learn(unit(0.0), torch.tensor([[0.1]]), None)
     predictor.learn(unit(1.0), torch.tensor([[0.9]]), None)
     predictor.learn(unit(0.8), torch.tensor([[0.4]]), None)  # full: replaces the one at 1.0
     assert predictor.count == 2
     y, _ = predictor.predict(torch.cat([unit(0.0), unit(1.0)])[None], None)
     assert_close(y, torch.tensor([[[0.1], [0.4]]]))
+
+
+def test_prototype_full_memory_replaces_oldest_in_turn():
+    predictor = build(Prototype, 1, capacity=2, k=1, replace="oldest")
+    predictor.learn(unit(0.0), torch.tensor([[0.1]]), None)
+    predictor.learn(unit(1.0), torch.tensor([[0.9]]), None)
+    predictor.learn(unit(0.8), torch.tensor([[0.4]]), None)  # full: replaces the first, at 0.0
+    predictor.learn(unit(0.9), torch.tensor([[0.6]]), None)  # then the second, at 1.0
+    assert predictor.count == 2 and predictor.inserted == 4
+    y, _ = predictor.predict(torch.cat([unit(0.0), unit(1.0)])[None], None)
+    assert_close(y, torch.tensor([[[0.4], [0.6]]]))  # 0.0 -> nearest is 0.8; 1.0 -> 0.9
 
 
 def test_prototype_between_insertions_moves_nearest_target_by_rate():

@@ -3,8 +3,15 @@ _target_: selfdev_torch.actuation.Actuation
 candidates: 49        # N: a square n x n grid; 7 x 7 over [-3, 3] steps by 1 deg, the light's tilt speed (docs/architecture.md)
 horizon: 1            # T of eq 15: anticipated steps
 epsilon: 0.0          # probability of a random candidate instead of the best (paper: 0)
-tie_tolerance: 1.0e-6 # rewards this close to the best count as tied, broken at random
-reachable: false      # true: clip candidates to the move the head can still make (see actuation.py)
+tie_tolerance: 1.0e-6 # rewards this close to the best count as tied, broken at random. Wider tolerances
+                      # stop the head nearer its start but keep it twitching once stopped: over 32
+                      # head_stability agents x 1000 steps, 20/32 stopped within 15 deg with 1e-6,
+                      # 25/32 with 0.0015 or 0.003 and 0/32 with 0.006; with 0.002 one of the 4 tested
+                      # agents still moved at the end of the run (fig 7's stillness); see docs/robustness.md
+reachable: true       # clip each candidate to the move the head can still make, so every command that
+                      # pushes into a head limit becomes the one move that stops there (see actuation.py).
+                      # predictability, 32 agents x 3000 steps: 1/32 agents at most 20% of the second
+                      # half at a limit without it, 30/32 with it; see docs/robustness.md
 generator:
   _target_: selfdev_torch.actuation.GridCandidates
   _partial_: true

@@ -19,9 +19,13 @@ class Prototype(Predictor):
     prototypes." The paper gives no more detail; our choices:
 
     - every ``every`` steps the pair just seen becomes a new prototype. While the memory has
-      room it is added; once ``capacity`` prototypes are stored it replaces the stored prototype
-      nearest to it, so the memory stays spread over the visited space while recent experience
-      overwrites the old experience it contradicts (the devices must track a moving target);
+      room it is added; once ``capacity`` prototypes are stored it replaces, with
+      ``replace = "oldest"``, the oldest one (the memory is then the last ``capacity`` pairs),
+      or with ``"nearest"`` the stored prototype nearest to it. ``nearest`` keeps the memory
+      spread over the visited space, but where the agent repeats one command (at a head limit)
+      it overwrites the same prototype every step, so the memory there holds nothing but the
+      command just taken and no other command is ever predicted from experience of that place
+      (docs/robustness.md);
     - between insertions the nearest prototype's target moves toward the observed one by
       ``rate``;
     - the prediction combines the ``k`` nearest prototypes (Euclidean distance in the
@@ -41,12 +45,12 @@ class Prototype(Predictor):
         out_dim: int,
         rng: AgentRNG,
         device: torch.device,
-        capacity: int = 500,
+        capacity: int = 1000,
         k: int = 3,
         every: int = 1,
         rate: float = 0.5,
         ridge: float | None = None,
-        replace: str = "nearest",
+        replace: str = "oldest",
     ) -> None:
         super().__init__(agents, in_dim, out_dim, rng, device)
         self.capacity = checks.integer("capacity", capacity, 1)
