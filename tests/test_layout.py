@@ -49,10 +49,10 @@ def test_no_package_module_over_450_lines():
 
 
 def test_references_point_to_files_the_project_ships():
-    design = "DESIGN" + ".md"  # spelled apart so this file does not match itself
+    unshipped = ("DESIGN" + ".md", "../" + "shared")  # spelled apart: this file must not match itself
     for path in tracked_files():
         text = path.read_text(errors="ignore")
-        assert design not in text and "../shared" not in text, path
+        assert not any(name in text for name in unshipped), path
 
 
 def test_cited_sections_of_the_design_doc_exist():
