@@ -21,9 +21,10 @@ run: install  ## the default experiment; pass overrides with ARGS="predictor=elm
 test: install  ## the fast suite (slow reproduction runs: ARGS="-m slow")
 	$(VENV)/bin/pytest $(ARGS)
 
-lint: install
+lint: install  ## ruff and mypy, as CI runs them
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 benchmark: install
 	$(PYTHON) scripts/benchmark.py $(ARGS)
