@@ -2,9 +2,10 @@
 
 Each preset runs at its own length (1000 steps for the simulation, 3000 for ``aibo``) for 8
 agents, seeds 0–7: the runs of ``scripts/plot_figures.py``'s defaults, whose numbers are in
-``docs/figures/measurements.json``. Every claim of :mod:`selfdev_torch.analysis` is asserted to
-have the verdict REPRODUCTION.md reports (:data:`EXPECTED`): a claim that starts or stops holding
-fails here, and the report must then be regenerated and its text revised.
+``docs/figures/measurements.json``. Every claim of the registry (:mod:`selfdev_torch.experiments`)
+is asserted to have the verdict it records, the one REPRODUCTION.md reports (:data:`EXPECTED`): a
+claim that starts or stops holding fails here, and the report must then be regenerated and its
+text revised.
 
 ``tests/test_behaviour.py`` asserts the simulated behaviours on 4 agents in the default suite;
 this module adds the population of the figures, the paper's claims one by one, and section 4.
