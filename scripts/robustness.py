@@ -13,6 +13,7 @@ overrides also run every preset under the given overrides, shown as "before" bes
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 from pathlib import Path
@@ -20,7 +21,7 @@ from pathlib import Path
 from selfdev_torch import landscape, robustness, robustness_report
 from selfdev_torch.outputs import save_json
 
-EXPLAIN_PRESET, EXPLAIN_STEPS = "predictability", 400
+EXPLAIN_FALLBACK = ("predictability", 0)  # explained when no light_stability agent lost the light
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,9 +34,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, help="steps for every preset instead of its own")
     parser.add_argument("--baseline", default="", help="overrides of the 'before' runs, space-separated")
     parser.add_argument("--out", type=Path, default=Path("docs"), help="output folder (default docs/)")
+    parser.add_argument(
+        "--from-json",
+        type=Path,
+        help="redraw the report from this robustness.json (runs only the explanation)",
+    )
     args = parser.parse_args(argv)
     if args.agents < 1 or (args.steps is not None and args.steps < 10):
         parser.error("--agents must be >= 1 and --steps >= 10")
+    if args.from_json:
+        report = json.loads(args.from_json.read_text())
+        meta, results, baseline = report["meta"], report["results"], report["baseline"]
+        return _write(args.out, meta, results, baseline)
     baseline_overrides = tuple(shlex.split(args.baseline))
     results, baseline = {}, {}
     for name in args.presets:
@@ -49,21 +59,27 @@ def main(argv: list[str] | None = None) -> int:
             f"{name}: "
             + ", ".join(f"{k} {c['passed']}/{c['agents']}" for k, c in results[name]["checks"].items())
         )
-    explanation, why = _explain(baseline_overrides, args.seed)
     meta = {
         "command": "python scripts/robustness.py " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:])),
         "agents": args.agents,
         "seed": args.seed,
         "baseline_label": " ".join(baseline_overrides),
     }
-    args.out.mkdir(parents=True, exist_ok=True)
+    return _write(args.out, meta, results, baseline)
+
+
+def _write(out: Path, meta: dict, results: dict, baseline: dict) -> int:
+    """The explanation's runs, then robustness.md, robustness.json and the two figures."""
+    overrides = tuple(shlex.split(meta["baseline_label"]))
+    explanation, why = _explain(baseline, overrides, meta["seed"])
+    out.mkdir(parents=True, exist_ok=True)
     figure = robustness_report.figure(results, baseline or None)
-    robustness_report.write_bytes(args.out / "figures" / "robustness.png", figure)
-    robustness_report.write_bytes(args.out / "figures" / "robustness_why.png", why)
-    save_json(args.out / "robustness.json", {"meta": meta, "results": results, "baseline": baseline})
+    robustness_report.write_bytes(out / "figures" / "robustness.png", figure)
+    robustness_report.write_bytes(out / "figures" / "robustness_why.png", why)
+    save_json(out / "robustness.json", {"meta": meta, "results": results, "baseline": baseline})
     text = robustness_report.markdown(results, baseline or None, meta, explanation)
-    robustness_report.write_bytes(args.out / "robustness.md", text.encode())
-    print(f"wrote {args.out / 'robustness.md'}")
+    robustness_report.write_bytes(out / "robustness.md", text.encode())
+    print(f"wrote {out / 'robustness.md'}")
     return 0
 
 
@@ -72,13 +88,23 @@ def _evaluate(preset: robustness.Preset, agents: int, seed: int, overrides: tupl
     return robustness.evaluate(preset.name, trajectory, scene).as_dict()
 
 
-def _explain(overrides: tuple[str, ...], seed: int) -> tuple[str, bytes]:
-    """The landscapes of one agent of the explained preset, under the 'before' overrides."""
-    probe = list(range(0, EXPLAIN_STEPS, 10))
-    trajectory, found = landscape.landscapes(EXPLAIN_PRESET, seed, EXPLAIN_STEPS, probe, overrides)
-    text = landscape.explain(found)
-    title = f"{EXPLAIN_PRESET}, seed {seed}, {' '.join(overrides) or 'defaults'}"
-    return text, robustness_report.why_figure(trajectory, found, title)
+def _explain(baseline: dict, overrides: tuple[str, ...], seed: int) -> tuple[str, bytes]:
+    """One agent that lost the light under the 'before' overrides, probed over the end of its run
+    under those overrides and under the defaults; the report's explanation and figure."""
+    name, agent = EXPLAIN_FALLBACK
+    checks = baseline.get("light_stability", {}).get("checks", {})
+    for key in ("never_lost_for_good", "tracks"):
+        if checks.get(key, {}).get("failing_agents"):
+            name, agent = "light_stability", checks[key]["failing_agents"][0]
+            break
+    steps = baseline.get(name, {}).get("steps", robustness.PRESETS[name].steps)
+    probe = list(range(max(0, steps - 600), steps, 15))
+    before_t, before = landscape.landscapes(name, seed + agent, steps, probe, overrides)
+    _, after = landscape.landscapes(name, seed + agent, steps, probe)
+    where = {"preset": name, "seed": seed + agent, "agent": agent, "overrides": " ".join(overrides)}
+    text = robustness_report.explanation(where, landscape.explain(before), landscape.explain(after))
+    title = f"{name}, seed {seed + agent} alone (agent {agent}), {where['overrides'] or 'defaults'}"
+    return text, robustness_report.why_figure(before_t, before, title)
 
 
 if __name__ == "__main__":

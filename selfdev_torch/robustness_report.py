@@ -64,6 +64,51 @@ def markdown(
     return "\n".join(lines)
 
 
+def explanation(where: dict[str, Any], before: dict[str, Any], after: dict[str, Any]) -> str:
+    """The report's account of why the limits attracted, from :func:`landscape.explain`'s numbers."""
+    probed = f"every 15th of the last {15 * before['probed']} steps"
+    b, a = before, after
+    held = f"Πmotiv's memory held {b['memory_near_at_limit']:.1f} prototypes near the agent's state at a "
+    held += f"limit, with {b['commands_near_at_limit']:.1f} distinct commands"
+    ranking = (
+        f"the chosen command was the truly best on {_pct(b['chosen_is_best'])} of the probed steps, and the "
+        f"rank correlation of predicted and true rewards at a limit was {b['rank_correlation_at_limit']:.2f}."
+    )
+    if b["commands_near_at_limit"] <= 3:
+        memory = (
+            f"- {held}: once the memory is full, each new pair replaces its nearest prototype, which at a "
+            "limit is the one the last push left. Every other command is predicted from prototypes learnt "
+            f"elsewhere, so the push, the only command with experience behind it, keeps winning: {ranking}"
+        )
+    else:
+        memory = f"- {held}, so here the memory was not narrowed to the push; {ranking}"
+    return "\n".join(
+        [
+            f"{where['preset']}, seed {where['seed']} run alone (agent {where['agent']} of the population "
+            f"above), with `{where['overrides']}` (before) and with the defaults (after). At {probed}, "
+            "each of the 49 candidates got the reward the devices anticipate and the reward the command "
+            "would really bring: copies of the environment, Πs and the motivation stepped with it "
+            "(`selfdev_torch.landscape`).",
+            "",
+            f"- **Before**, the head was at a limit on {b['at_limit']} of the {b['probed']} probed "
+            f"steps. There the chosen command pushed into the limit on {_pct(b['chosen_pushes_at_limit'])} "
+            f"of them, and the truly best command did on {_pct(b['best_pushes_at_limit'])}: pushing is "
+            "not only a misprediction. A push leaves the head still, so whatever the light does, the "
+            "transition is the one just seen: stable, predictable and familiar.",
+            memory,
+            f"- **After** (candidates clipped to the head's reach, counted once; the memory a ring of the "
+            f"last 1000 pairs), the head was at a limit on {a['at_limit']} of the {a['probed']} probed "
+            f"steps and no candidate can push ({_pct(a['chosen_pushes_at_limit'])} of choices at a limit "
+            f"pushed). The memory held {a['memory_near_at_limit']:.1f} prototypes with "
+            f"{a['commands_near_at_limit']:.1f} distinct commands near the state at a limit.",
+        ]
+    )
+
+
+def _pct(value: float) -> str:
+    return "n/a" if value != value else f"{value:.0%}"
+
+
 def figure(results: dict[str, dict[str, Any]], baseline: dict[str, dict[str, Any]] | None) -> bytes:
     """One panel per preset: per-agent time at a limit (and coverage for the exploring ones)."""
     import matplotlib
@@ -100,7 +145,8 @@ def figure(results: dict[str, dict[str, Any]], baseline: dict[str, dict[str, Any
         ax.axhline(0.2, color="grey", lw=0.8, ls="--")
         ax.set_title(name, fontsize=9)
         ax.set_ylim(-0.02, 1.02)
-        ax.set_xticks([])
+        ax.set_xticks([0, 1, 2, 3], ["after", "before", "after", "before"], fontsize=7)
+        ax.set_xlabel("time at a limit (•)    pan coverage (×)", fontsize=7)
         ax.legend(fontsize=6, loc="upper right")
     fig.tight_layout()
     return _png(fig)
@@ -113,13 +159,13 @@ def why_figure(trajectory: dict[str, np.ndarray], found: list[Landscape], title:
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, 3.4), dpi=110)
+    fig = Figure(figsize=(11, 3.8), dpi=110)
     left, middle, right = fig.subplots(1, 3)
     left.plot(trajectory["h_pan"][0], lw=0.8, label="h_pan")
     left.plot(trajectory["h_tilt"][0], lw=0.8, label="h_tilt")
     for landscape in found:
         left.axvline(landscape.step, color="grey", lw=0.5)
-    left.set_title(title, fontsize=8)
+    fig.suptitle(title, fontsize=8)
     left.set_xlabel("step")
     left.legend(fontsize=7)
     for ax, landscape in zip((middle, right), (found[0], found[-1]), strict=True):
@@ -145,7 +191,7 @@ def why_figure(trajectory: dict[str, np.ndarray], found: list[Landscape], title:
         ax.set_xlabel("true reward")
         ax.set_ylabel("predicted reward")
         ax.set_title(
-            f"step {landscape.step}, head ({landscape.head[0]:.0f}°, {landscape.head[1]:.0f}°): "
+            f"step {landscape.step}, head ({landscape.head[0]:.0f}°, {landscape.head[1]:.0f}°)\n"
             f"{landscape.tied} tied, {landscape.memory_near} Πmotiv prototypes near",
             fontsize=7,
         )
