@@ -92,7 +92,7 @@ EXPERIMENTS: dict[str, Experiment] = {
             "increase of familiarity",
             PaperClaim(sim.fig04_F_rises, True),
             PaperClaim(sim.fig04_oscillations, True),
-            PaperClaim(sim.fig05_high_then_low, False),
+            PaperClaim(sim.fig05_high_then_low, True),
             PaperClaim(sim.fig05_covers_pan_range, False),
         ),
         _simulation(
