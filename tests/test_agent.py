@@ -56,10 +56,13 @@ class FakeMotivation:
 class FakeActuation:
     """Chooses the normalised command (1, 0.5) for every agent, expected reward 2."""
 
+    reachable = False  # the agent gives no bounds of the head's reach
+
     def __init__(self, log):
         self.log = log
 
-    def act(self, s, motiv, predictors, states, reward, rng):
+    def act(self, s, motiv, predictors, states, reward, rng, bounds):
+        assert bounds is None
         self.log.add("actuation.act", s.clone(), motiv.clone(), states.m.clone(), reward)
         return torch.tensor([[1.0, 0.5]]).expand(s.shape[0], 2), torch.full((s.shape[0],), 2.0)
 
