@@ -21,7 +21,13 @@ threads: 1           # torch CPU threads; the per-step tensors are small, so 1 i
                      # few hundred agents and never fights a busy machine (null: torch's default)
 
 log:
-  flush_every: 100   # steps between NaN checks / TensorBoard flushes (no host sync in between)
+  flush_every: 100   # steps between NaN checks / TensorBoard flushes / rows written to the run folder
+
+checkpoint:
+  every: 1000        # steps between checkpoints (0: only at the end); see README "Interrupted runs"
+
+resume: null         # resume=DIR continues the run in DIR from its checkpoint (steps=N extends it)
+overwrite: false     # true: a run into a folder holding a run replaces that run wholly
 
 hydra:
   run:

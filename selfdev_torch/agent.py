@@ -119,6 +119,37 @@ class Agent:
         self.s, self.motiv, self.sm_previous = s_next, motiv, self.sm
         return motiv, error_s, error_motiv
 
+    def state_dict(self) -> dict:
+        """Everything the next step depends on (for a checkpoint): each part's own state and
+        the loop's tensors; the actuation's too if it has any."""
+        state = {
+            "predictors": {
+                name: p.state_dict() for name, p in zip(Devices._fields, self.predictors, strict=True)
+            },
+            "motivation": self.motivation.state_dict(),
+            "rng": self.rng.state_dict(),
+            "states": tuple(self.states),
+            "s": self.s,
+            "motiv": self.motiv,
+            "sm": getattr(self, "sm", None),
+            "sm_previous": self.sm_previous,
+        }
+        if hasattr(self.actuation, "state_dict"):
+            state["actuation"] = self.actuation.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        for name, predictor in zip(Devices._fields, self.predictors, strict=True):
+            predictor.load_state_dict(state["predictors"][name])
+        self.motivation.load_state_dict(state["motivation"])
+        self.rng.load_state_dict(state["rng"])
+        if "actuation" in state:
+            self.actuation.load_state_dict(state["actuation"])
+        self.states = Devices(*state["states"])
+        self.s, self.motiv, self.sm_previous = state["s"], state["motiv"], state["sm_previous"]
+        if state["sm"] is not None:
+            self.sm = state["sm"]
+
 
 def _build(factory: PredictorFactory, name: str, agents: int, out_dim: int, rng: AgentRNG):
     try:

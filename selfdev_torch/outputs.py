@@ -1,10 +1,15 @@
-"""Run outputs (DESIGN.md §6): the recorder behind trajectory.npz, metrics.json and tb/."""
+"""Run outputs (docs/architecture.md): the recorder behind trajectory.npz, metrics.json and tb/.
+
+A run streams its rows to disk as it goes (:class:`RowStore`), so an interruption, a failed
+write or a NaN never loses the steps already done, and memory stays flat however long it runs.
+"""
 
 from __future__ import annotations
 
 import json
 import os
 import tempfile
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -45,13 +50,69 @@ _SOURCE = {
 }
 
 
+class RowStore:
+    """The rows of a run on disk: ``rows/<first step>.npy``, one ``(K, A, n)`` chunk per flush.
+
+    Why chunk files rather than one growing file or an array store: a chunk is written once
+    (temp file, fsync, rename), so a crash or a full disk can never damage the chunks written
+    before it, whereas an append can leave a file half-written; ``.npy`` is numpy's own format,
+    so no dependency is added; and a resumed run drops the chunks after its checkpoint by
+    deleting files. ``trajectory.npz`` is assembled from the chunks, one array at a time.
+    """
+
+    def __init__(self, folder: Path, keys: Sequence[str]) -> None:
+        self.folder, self.keys = Path(folder) / "rows", tuple(keys)
+
+    def chunks(self) -> list[tuple[int, Path]]:
+        """``(first step, path)`` of every chunk, in order."""
+        if not self.folder.is_dir():
+            return []
+        return sorted((int(p.stem), p) for p in self.folder.glob("*.npy"))
+
+    def append(self, start: int, rows: np.ndarray) -> None:
+        """Rows ``(n, K, A)`` of steps ``start, ..., start + n - 1``."""
+        self.folder.mkdir(exist_ok=True)
+        chunk = np.ascontiguousarray(rows.transpose(1, 2, 0))  # (K, A, n)
+        write_atomic(self.folder / f"{start:012d}.npy", lambda f: np.save(f, chunk))
+
+    def truncate(self, steps: int) -> None:
+        """Deletes the chunks from step ``steps`` on (a resumed run computes them again)."""
+        for start, path in self.chunks():
+            if start >= steps:
+                path.unlink()
+
+    def array(self, key: str, steps: int, extra: np.ndarray | None = None) -> np.ndarray:
+        """``(A, steps)`` of one key from the chunks (then the rows ``extra (n, K, A)``, if any)."""
+        index = self.keys.index(key)
+        parts = [np.load(path, mmap_mode="r")[index] for _, path in self.chunks()]
+        if extra is not None and len(extra):
+            parts.append(extra[:, index].T)
+        return np.concatenate(parts, axis=1)[:, :steps] if parts else np.zeros((0, 0), np.float32)
+
+    def write_trajectory(self, path: Path, steps: int, extra: np.ndarray | None = None) -> None:
+        """``trajectory.npz`` of the first ``steps`` steps, as ``np.savez`` writes it, key by key."""
+
+        def write(handle: Any) -> None:
+            with zipfile.ZipFile(handle, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
+                for key in self.keys:
+                    with archive.open(f"{key}.npy", "w", force_zip64=True) as member:
+                        np.lib.format.write_array(member, self.array(key, steps, extra))
+
+        write_atomic(path, write)
+
+    def summary(self, steps: int) -> dict[str, float]:
+        """:func:`summarise` of the first ``steps`` steps, read key by key."""
+        return {key: _tail_mean(self.array(key, steps)) for key in self.keys}
+
+
 class Recorder:
     """Collects one row per step on the run's device and flushes every ``flush_every`` steps.
 
-    A flush checks the rows for NaN/inf (raising :class:`NonFiniteError` naming the step, the
-    agent and the variable), copies them into the ``(A, steps)`` arrays of the trajectory and
-    writes the agent means to TensorBoard. Holding rows on the device avoids a host sync per
-    step on a GPU.
+    A flush checks the rows for NaN/inf, hands the rows before the first bad one to the
+    ``store`` (or to the in-memory ``(A, steps)`` arrays without one) and writes their agent
+    means to TensorBoard, then raises :class:`NonFiniteError` naming the step, the agent and
+    the variable. Holding rows on the device avoids a host sync per step on a GPU. ``done``
+    counts the steps flushed, from ``start`` (a resumed run's first step).
     """
 
     def __init__(
@@ -62,12 +123,16 @@ class Recorder:
         flush_every: int,
         writer=None,
         keys: Sequence[str] = TRAJECTORY_KEYS,
+        store: RowStore | None = None,
+        start: int = 0,
     ):
-        self.steps, self.flush_every, self.writer, self.keys = steps, flush_every, writer, tuple(keys)
-        self.arrays = np.zeros((len(self.keys), agents, steps), dtype=np.float32)
-        self._buffer = torch.zeros(flush_every, len(self.keys), agents, device=device)
-        self._start = 0  # first step held in the buffer
+        self.steps, self.writer, self.keys, self.store = steps, writer, tuple(keys), store
+        self.flush_every = max(1, min(flush_every, steps - start))  # never a buffer beyond the run
+        self.arrays = None if store else np.zeros((len(self.keys), agents, steps), dtype=np.float32)
+        self._buffer = torch.zeros(self.flush_every, len(self.keys), agents, device=device)
+        self.done = start  # steps flushed
         self._held = 0
+        self.unsaved: np.ndarray | None = None  # rows whose write failed, for a rescue
 
     def record(self, row: dict[str, Tensor]) -> None:
         """One step's values, each ``(A,)``, keyed as ``keys`` (others are ignored)."""
@@ -80,53 +145,95 @@ class Recorder:
         if self._held == 0:
             return
         rows = self._buffer[: self._held].float().cpu().numpy()  # (n, K, A)
-        _check_finite(rows, self._start, self.keys)
-        end = self._start + self._held
-        self.arrays[:, :, self._start : end] = rows.transpose(1, 2, 0)
+        self._held = 0
+        bad = _first_nonfinite(rows)
+        good = rows if bad is None else rows[: bad[0]]
+        if len(good):
+            self._save(good)
+        if bad is not None:
+            step, key, agent = bad
+            raise _nonfinite_error(rows[step, key, agent], self.done + step, self.keys[key], agent)
+
+    def _save(self, rows: np.ndarray) -> None:
+        start, end = self.done, self.done + len(rows)
+        if self.store is None:
+            self.arrays[:, :, start:end] = rows.transpose(1, 2, 0)  # type: ignore[index]
+        else:
+            try:
+                self.store.append(start, rows)
+            except OSError:
+                self.unsaved = rows
+                raise
+        self.done = end
         if self.writer is not None:
             means = rows.mean(-1)  # (n, K)
             for i, key in enumerate(self.keys):
                 tag = TB_TAGS.get(key, key.replace("_", "/", 1))  # disagreement_s -> disagreement/s
-                for j in range(self._held):
-                    self.writer.add_scalar(tag, means[j, i], self._start + j)
-        self._start, self._held = end, 0
+                for j in range(len(rows)):
+                    self.writer.add_scalar(tag, means[j, i], start + j)
 
     def trajectory(self) -> dict[str, np.ndarray]:
-        return {key: self.arrays[i] for i, key in enumerate(self.keys)}
+        """The steps done, as ``{key: (A, done)}`` (read from the store, if any)."""
+        if self.store is not None:
+            return {key: self.store.array(key, self.done) for key in self.keys}
+        return {key: self.arrays[i, :, : self.done] for i, key in enumerate(self.keys)}  # type: ignore[index]
 
 
-def _check_finite(rows: np.ndarray, start: int, keys: Sequence[str]) -> None:
+def _first_nonfinite(rows: np.ndarray) -> tuple[int, int, int] | None:
+    """``(step, key, agent)`` of the first non-finite value of ``rows (n, K, A)``, if any."""
     bad = np.argwhere(~np.isfinite(rows))
-    if len(bad) == 0:
-        return
-    step, key, agent = bad[0]
-    name = keys[key]
+    return None if len(bad) == 0 else tuple(int(i) for i in bad[0])  # type: ignore[return-value]
+
+
+def _nonfinite_error(value: float, step: int, name: str, agent: int) -> NonFiniteError:
     source = _SOURCE.get(name, "a motivational variable" if name in MOTIVATION else "the environment")
-    raise NonFiniteError(
-        f"non-finite value ({rows[step, key, agent]}) in {name} ({source}) "
-        f"at step {start + step}, agent {agent}"
-    )
+    error = NonFiniteError(f"non-finite value ({value}) in {name} ({source}) at step {step}, agent {agent}")
+    error.step = step  # type: ignore[attr-defined]
+    return error
+
+
+def _tail_mean(array: np.ndarray) -> float:
+    tail = max(1, array.shape[1] // 10)
+    return float(array[:, -tail:].mean()) if array.size else float("nan")
 
 
 def summarise(trajectory: dict[str, np.ndarray]) -> dict[str, float]:
     """Each array's mean over the last 10% of steps (at least one) and all agents."""
-    steps = next(iter(trajectory.values())).shape[1]
-    tail = max(1, steps // 10)
-    return {key: float(value[:, -tail:].mean()) for key, value in trajectory.items()}
+    return {key: _tail_mean(value) for key, value in trajectory.items()}
 
 
 def write_atomic(path: Path, write) -> None:
-    """Calls ``write(file)`` on a temporary file beside ``path``, then renames it to ``path``."""
+    """Calls ``write(file)`` on a temporary file beside ``path``, then renames it to ``path``.
+
+    The file is fsynced before the rename and the folder after it, so after a crash ``path``
+    holds either its old content or the whole new one.
+    """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as handle:
             write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
         os.chmod(tmp, 0o644)  # mkstemp makes 0600; outputs are ordinary files
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    _fsync_folder(path.parent)
+
+
+def _fsync_folder(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # e.g. a platform without directory handles
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def save_trajectory(path: Path, trajectory: dict[str, np.ndarray]) -> None:

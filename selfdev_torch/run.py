@@ -1,9 +1,14 @@
-"""The runner: builds an agent and an environment from a config and runs them (DESIGN.md §2, §6)."""
+"""The runner: builds an agent and an environment from a config and runs them (docs/architecture.md)."""
 
 from __future__ import annotations
 
+import functools
 import inspect
+import signal
+import tempfile
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -13,13 +18,13 @@ from hydra.errors import InstantiationException
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from selfdev_torch import checks
+from selfdev_torch import checkpoint, checks, sizes
 from selfdev_torch.actuation import Devices
 from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
-from selfdev_torch.outputs import Recorder, save_json, save_trajectory, summarise
+from selfdev_torch.outputs import Recorder, RowStore, save_json
 from selfdev_torch.rng import AgentRNG
-from selfdev_torch.types import MOTIVATION, MOTOR, SENSORY, TRAJECTORY_KEYS, ConfigError
+from selfdev_torch.types import MOTIVATION, MOTOR, SENSORY, TRAJECTORY_KEYS, ConfigError, NonFiniteError
 
 
 def resolve_device(value: Any) -> torch.device:
@@ -62,13 +67,37 @@ def _config_error(cause: BaseException | None, key: str, node: DictConfig) -> Co
 _FILLED = ("self", "agents", "in_dim", "out_dim", "rng", "device")  # filled in by the agent
 
 
-def build(cfg: DictConfig) -> tuple[Agent, Environment, torch.device]:
-    """The environment and agent of a config; every wrong value raises :class:`ConfigError`."""
+def check_sizes(cfg: DictConfig) -> torch.device:
+    """The checks made before anything is allocated: sizes, seed, device and the memory a
+    run of this size needs (:mod:`selfdev_torch.sizes`); returns the device."""
     checks.integer("steps", cfg.get("steps"), 1)
     agents = checks.integer("agents", cfg.get("agents"), 1)
     seed = checks.integer("seed", cfg.get("seed"), 0)
-    checks.integer("log.flush_every", OmegaConf.select(cfg, "log.flush_every"), 1)
+    if seed + agents - 1 > MAX_SEED:  # agent i's seed, seed + i, is an int64
+        raise ConfigError("seed", f"must be an integer in [0, {MAX_SEED - agents + 1}] with agents={agents}")
+    flush = checks.integer("log.flush_every", OmegaConf.select(cfg, "log.flush_every"), 1)
+    cfg.log.flush_every = min(flush, cfg.steps)  # a longer buffer would never fill
+    checkpoint_every(cfg)
     device = resolve_device(cfg.get("device"))
+    sizes.check(cfg, device)
+    return device
+
+
+MAX_SEED = 2**63 - 1
+
+
+def check_config(cfg: DictConfig) -> None:
+    """Every check of :func:`build`, building a population of one agent only (no allocation
+    that grows with ``agents``): the preflight of the command line."""
+    check_sizes(cfg)
+    one = cfg.copy()
+    one.agents = 1
+    build(one)
+
+
+def build(cfg: DictConfig) -> tuple[Agent, Environment, torch.device]:
+    """The environment and agent of a config; every wrong value raises :class:`ConfigError`."""
+    device = check_sizes(cfg)
     threads = cfg.get("threads")
     if threads is not None:
         torch.set_num_threads(checks.integer("threads", threads, 1))
@@ -77,7 +106,7 @@ def build(cfg: DictConfig) -> tuple[Agent, Environment, torch.device]:
     motivation = instantiate(cfg.motivation, "motivation", reward=reward)
     actuation = instantiate(cfg.actuation, "actuation")
     factories = Devices(*(_predictor_factory(cfg, name) for name in Devices._fields))
-    rng = AgentRNG.for_population(seed, agents, device)
+    rng = AgentRNG.for_population(cfg.seed, cfg.agents, device)
     try:
         agent = Agent(factories, motivation, actuation, env.motor_ranges, env.sensory_ranges, rng)
     except ConfigError as error:  # key "<device>.<argument>": name it as the user set it
@@ -90,52 +119,208 @@ def build(cfg: DictConfig) -> tuple[Agent, Environment, torch.device]:
     return agent, env, device
 
 
+def _check_partial(factory: Any, key: str) -> None:
+    """A predictor partial's arguments exist, and so do those of the partials it holds; an
+    optimizer partial is tried on one parameter, so ``lr: -1`` is named here, not mid-build."""
+    if not isinstance(factory, functools.partial):
+        return
+    allowed, open_ended = _arguments(factory.func)
+    for name, value in factory.keywords.items():
+        if name not in allowed and not open_ended:
+            shown = ", ".join(n for n in allowed if n not in _FILLED)
+            raise ConfigError(f"{key}.{name}", f"no such argument; allowed: {shown}")
+        _check_partial(value, f"{key}.{name}")
+    if isinstance(factory.func, type) and issubclass(factory.func, torch.optim.Optimizer):
+        try:
+            factory([torch.zeros(1, requires_grad=True)])
+        except (TypeError, ValueError, IndexError) as error:
+            raise ConfigError(key, f"{factory.func.__name__} rejects its arguments: {error}") from None
+
+
+def _arguments(func: Any) -> tuple[list[str], bool]:
+    """The argument names ``func`` takes and whether it takes any (``**kwargs`` to no one);
+    a class's ``**kwargs`` passed on to its base add the base's names (MLP's)."""
+    names: list[str] = []
+    for init in (
+        [c.__init__ for c in func.__mro__ if "__init__" in vars(c)] if isinstance(func, type) else [func]
+    ):
+        parameters = inspect.signature(init).parameters.values()
+        names += [p.name for p in parameters if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)]
+        if all(p.kind != p.VAR_KEYWORD for p in parameters):
+            return names, False
+    return names, True
+
+
 def _predictor_factory(cfg: DictConfig, device: str) -> Any:
     """The device's own ``predictors.<device>`` if set alone, else the shared ``predictor``."""
     own = OmegaConf.select(cfg, f"predictors.{device}")
-    if own is not None:
-        return instantiate(own, f"predictors.{device}")
-    return instantiate(cfg.predictor, "predictor")
+    key, node = (f"predictors.{device}", own) if own is not None else ("predictor", cfg.predictor)
+    factory = instantiate(node, key)
+    _check_partial(factory, key)
+    return factory
 
 
-def run(cfg: DictConfig, out_dir: Path) -> dict[str, Any]:
-    """Runs ``cfg.steps`` steps; writes ``trajectory.npz``, ``metrics.json`` and ``tb/``.
+def run(cfg: DictConfig, out_dir: Path, resume: bool = False) -> dict[str, Any]:
+    """Runs ``cfg.steps`` steps into ``out_dir``: ``rows/``, ``trajectory.npz``, ``metrics.json``,
+    ``checkpoint.pt`` and ``tb/``; with ``resume``, continues from the folder's checkpoint.
 
     Returns the metrics. Raises :class:`ConfigError` before writing anything if the config is
-    wrong, and :class:`NonFiniteError` (writing neither trajectory nor metrics) on NaN/inf.
+    wrong. On NaN/inf (:class:`NonFiniteError`), a signal (:class:`Interrupted`) or a failed
+    write (:class:`OutputError`) it first saves the steps done (status ``failed`` or
+    ``interrupted`` in metrics.json).
     """
-    agent, env, device = build(cfg)
-    out_dir = Path(out_dir)
-    from torch.utils.tensorboard import SummaryWriter  # slow import: only once the config is good
+    agent, env, _ = build(cfg)
+    return Runner(cfg, agent, env, Path(out_dir), resume).run()
 
-    writer = SummaryWriter(str(out_dir / "tb"))
-    writer.add_text("config", _as_markdown(OmegaConf.to_yaml(cfg, resolve=True)), 0)
-    steps = cfg.steps
-    simulation = Simulation(agent, env, cfg.seed)
-    recorder = Recorder(agent.agents, steps, device, cfg.log.flush_every, writer, simulation.keys)
-    start = time.perf_counter()
-    try:
-        simulation.run(steps, recorder)
-        recorder.flush()
-        wall = time.perf_counter() - start
-        trajectory = recorder.trajectory()
-        metrics = {
-            "steps": steps,
-            "agents": agent.agents,
-            "wall_s": wall,
-            "agent_steps_per_s": agent.agents * steps / wall,
-            "final": summarise(trajectory),
+
+class Interrupted(Exception):
+    """The run stopped on SIGINT or SIGTERM after saving its outputs and a checkpoint."""
+
+    def __init__(self, signum: int, steps_done: int) -> None:
+        super().__init__(f"{signal.Signals(signum).name} at step {steps_done}")
+        self.signum, self.steps_done = signum, steps_done
+
+
+class OutputError(Exception):
+    """The run folder could not be written; the message says where the steps done went."""
+
+
+class Runner:
+    """One run into its folder: the loop, its checkpoints, and the outputs however it ends."""
+
+    def __init__(self, cfg: DictConfig, agent: Agent, env: Environment, folder: Path, resume: bool):
+        from torch.utils.tensorboard import SummaryWriter  # slow import: only once the config is good
+
+        self.cfg, self.folder = cfg, folder
+        self.simulation = Simulation(agent, env, cfg.seed)
+        self.store = RowStore(folder, self.simulation.keys)
+        self.start, self.wall_before = 0, 0.0
+        if resume:
+            state = checkpoint.load(folder, agent.device)
+            self.simulation.load_state_dict(state["simulation"])
+            self.start, self.wall_before = state["steps_done"], state["wall_s"]
+        self.store.truncate(self.start)  # rows after the checkpoint are computed again
+        folder.mkdir(parents=True, exist_ok=True)
+        self.writer = SummaryWriter(str(folder / "tb"), purge_step=self.start if resume else None)
+        if not resume:
+            self.writer.add_text("config", _as_markdown(OmegaConf.to_yaml(cfg, resolve=True)), 0)
+        flush_every = OmegaConf.select(cfg, "log.flush_every")
+        self.recorder = Recorder(
+            agent.agents, cfg.steps, agent.device, flush_every, self.writer, self.simulation.keys,
+            store=self.store, start=self.start,
+        )  # fmt: skip
+        self.every = checkpoint_every(cfg)
+
+    def run(self) -> dict[str, Any]:
+        stop = StopSignals()
+        error: Exception | None = None
+        self.started = started = time.perf_counter()
+        try:
+            with stop:
+                try:
+                    self.simulation.run(
+                        self.cfg.steps, self.recorder, start=self.start, after=self._after(stop)
+                    )
+                    self.recorder.flush()
+                except (NonFiniteError, OSError) as failure:
+                    error = failure
+                self.wall = self.wall_before + time.perf_counter() - started
+                self.session = time.perf_counter() - started
+                if error is None:  # after a NaN the state is not worth resuming from: keep the last
+                    self._checkpoint()
+                status = "failed" if error else "interrupted" if stop.signum else "complete"
+                metrics = self._finish(status, error)
+        finally:
+            self.writer.close()
+        if isinstance(error, OSError):
+            raise OutputError(f"cannot write {self.folder}: {error}") from None
+        if error is not None:
+            raise error
+        if stop.signum:
+            raise Interrupted(stop.signum, self.recorder.done)
+        return metrics
+
+    def _after(self, stop: StopSignals) -> Any:
+        """Called after each step with the steps done: checkpoints; True stops the loop."""
+
+        def after(done: int) -> bool:
+            if self.every and done % self.every == 0 and done < self.cfg.steps:
+                self.recorder.flush()
+                self._checkpoint()
+            return stop.signum is not None
+
+        return after
+
+    def _checkpoint(self) -> None:
+        state = {
+            "simulation": self.simulation.state_dict(),
+            "steps_done": self.recorder.done,
+            "wall_s": self.wall_before + time.perf_counter() - self.started,
         }
-        log_hparams(writer, cfg, metrics)
-    finally:
-        writer.close()
-    save_trajectory(out_dir / "trajectory.npz", trajectory)
-    save_json(out_dir / "metrics.json", metrics)
-    return metrics
+        checkpoint.save(self.folder, state)
+        self.writer.flush()  # TensorBoard holds what the checkpoint holds
+
+    def _finish(self, status: str, error: Exception | None) -> dict[str, Any]:
+        """Writes trajectory.npz and metrics.json of the steps done; rescues them if it cannot."""
+        done, agents = self.recorder.done, self.simulation.agent.agents
+        metrics: dict[str, Any] = {
+            "status": status,
+            "steps": self.cfg.steps,
+            "steps_done": done,
+            "agents": agents,
+            "wall_s": self.wall,
+            "agent_steps_per_s": agents * (done - self.start) / max(self.session, 1e-9),
+        }
+        if error is not None:
+            metrics["error"] = str(error)
+        try:
+            metrics["final"] = self.store.summary(done)
+            if status == "complete":
+                log_hparams(self.writer, self.cfg, metrics)
+            self.store.write_trajectory(self.folder / "trajectory.npz", done)
+            save_json(self.folder / "metrics.json", metrics)
+        except OSError as failure:
+            raise OutputError(self._rescue(failure, metrics)) from None
+        return metrics
+
+    def _rescue(self, failure: OSError, metrics: dict[str, Any]) -> str:
+        """Saves the steps done outside the unwritable folder; returns the line saying where."""
+        rescue = Path(tempfile.mkdtemp(prefix="selfdev-rescue-"))
+        rows = self.recorder.unsaved
+        steps = self.recorder.done + (0 if rows is None else len(rows))
+        self.store.write_trajectory(rescue / "trajectory.npz", steps, extra=rows)
+        save_json(rescue / "metrics.json", {**metrics, "status": "failed", "steps_done": steps})
+        return f"cannot write {self.folder} ({failure}); the {steps} steps done are saved in {rescue}"
+
+
+def checkpoint_every(cfg: DictConfig) -> int:
+    """``checkpoint.every``: steps between checkpoints, 0 for none but the last."""
+    return checks.integer("checkpoint.every", OmegaConf.select(cfg, "checkpoint.every", default=0), 0)
+
+
+class StopSignals:
+    """While the loop runs, SIGINT and SIGTERM only set ``signum``: the loop ends its step and
+    stops, and the run saves everything, rather than dying mid-write with a traceback."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __enter__(self) -> StopSignals:
+        self.signum: int | None = None
+        self._old = {}
+        if threading.current_thread() is threading.main_thread():  # handlers live there only
+            self._old = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.signum = signum
+
+    def __exit__(self, *exc: Any) -> None:
+        for s, handler in self._old.items():
+            signal.signal(s, handler)
 
 
 class Simulation:
-    """The closed loop of one population: agent and environment stepping together (DESIGN.md §2)."""
+    """The closed loop of one population: agent and environment stepping together (docs/architecture.md)."""
 
     def __init__(self, agent: Agent, env: Environment, seed: int) -> None:
         self.agent, self.env = agent, env
@@ -144,7 +329,7 @@ class Simulation:
 
     @property
     def keys(self) -> tuple[str, ...]:
-        """The trajectory's arrays: DESIGN.md §6, then ``disagreement_*`` of ensemble devices."""
+        """The trajectory's arrays: those of types.TRAJECTORY_KEYS, then ``disagreement_*``."""
         return TRAJECTORY_KEYS + tuple(self.agent.disagreement())
 
     def reset(self) -> None:
@@ -154,6 +339,26 @@ class Simulation:
         self.light = {"light_pan": light[:, 0], "light_tilt": light[:, 1]}
         self.motiv = a.reset(self.sensory)
         self.error_s = self.error_motiv = torch.ones(a.agents, device=a.device)  # nothing predicted yet
+
+    def state_dict(self) -> dict[str, Any]:
+        """The loop's state after a step: agent, environment, streams and the values carried over."""
+        loop = {"sensory": self.sensory, "motiv": self.motiv, "error_s": self.error_s}
+        loop.update(error_motiv=self.error_motiv, **self.light)
+        return {
+            "agent": self.agent.state_dict(),
+            "env": self.env.state_dict(),
+            "rng": self.rng.state_dict(),
+            "loop": loop,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.agent.load_state_dict(state["agent"])
+        self.env.load_state_dict(state["env"])
+        self.rng.load_state_dict(state["rng"])
+        loop = state["loop"]
+        self.sensory, self.motiv = loop["sensory"], loop["motiv"]
+        self.error_s, self.error_motiv = loop["error_s"], loop["error_motiv"]
+        self.light = {"light_pan": loop["light_pan"], "light_tilt": loop["light_tilt"]}
 
     def step(self) -> dict[str, torch.Tensor]:
         """One time step; returns its row of the trajectory (each value ``(A,)``)."""
@@ -168,17 +373,33 @@ class Simulation:
         self.motiv, self.error_s, self.error_motiv = self.agent.observe(self.sensory)
         return row
 
-    def run(self, steps: int, recorder: Recorder, progress: bool = True) -> None:
-        """``steps`` steps into ``recorder``, with a progress bar on a terminal."""
-        bar = tqdm(total=steps, unit="step", disable=None if progress else True, mininterval=0.5)
-        start, shown = time.perf_counter(), 0.0
-        for t in range(steps):
+    def run(
+        self,
+        steps: int,
+        recorder: Recorder,
+        progress: bool = True,
+        start: int = 0,
+        after: Callable[[int], bool] | None = None,
+    ) -> None:
+        """Steps ``start, ..., steps - 1`` into ``recorder``, with a progress bar on a terminal.
+
+        ``after(steps done)`` is called after each step; the loop stops when it returns True.
+        """
+        bar = tqdm(
+            total=steps, initial=start, unit="step", disable=None if progress else True, mininterval=0.5
+        )
+        began, shown = time.perf_counter(), 0.0
+        for t in range(start, steps):
             recorder.record(self.step())
             bar.update(1)
             now = time.perf_counter()
             if not bar.disable and now - shown > 0.5:
-                bar.set_postfix_str(f"{self.agent.agents * (t + 1) / (now - start):,.0f} agent-steps/s")
+                bar.set_postfix_str(
+                    f"{self.agent.agents * (t + 1 - start) / (now - began):,.0f} agent-steps/s"
+                )
                 shown = now
+            if after is not None and after(t + 1):
+                break
         bar.close()
 
 
