@@ -35,3 +35,10 @@ def load(folder: Path, device: torch.device) -> dict[str, Any]:
 
 def exists(folder: Path) -> bool:
     return (Path(folder) / FILE).is_file()
+
+
+def steps_done(folder: Path) -> int:
+    """The steps the checkpoint of ``folder`` holds, read without loading its tensors."""
+    return int(
+        torch.load(Path(folder) / FILE, map_location="cpu", weights_only=True, mmap=True)["steps_done"]
+    )

@@ -32,15 +32,22 @@ def number(
     open_low: bool = False,
 ) -> float:
     """A finite real number in ``[low, high]`` (``(low, high]`` with ``open_low``)."""
-    left = "(" if open_low else "["
-    allowed = f"a number in {left}{low if low is not None else '-inf'}, "
-    allowed += f"{high if high is not None else 'inf'}]"
+    allowed = _range(low, high, open_low)
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise ConfigError(key, f"must be {allowed}, got {value!r}")
     too_low = low is not None and (value <= low if open_low else value < low)
     if too_low or (high is not None and value > high):
         raise ConfigError(key, f"must be {allowed}, got {value!r}")
     return float(value)
+
+
+def _range(low: float | None, high: float | None, open_low: bool) -> str:
+    """What :func:`number` allows, in words; never an "inf" bound, which is not allowed itself."""
+    if low is not None and high is not None:
+        return f"a number in {'(' if open_low else '['}{low}, {high}]"
+    if low is not None:
+        return f"a finite number {'>' if open_low else '>='} {low}"
+    return "a finite number" if high is None else f"a finite number <= {high}"
 
 
 def interval(key: str, value: Any) -> tuple[float, float]:

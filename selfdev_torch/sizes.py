@@ -136,3 +136,9 @@ def check(cfg: DictConfig, device: torch.device) -> None:
         f"the run needs about {need / GIB:.1f} GiB ({shares} GiB) but {free / GIB:.1f} GiB is free "
         f"on {device}; make them smaller",
     )
+
+
+def disk_bytes(cfg: DictConfig) -> int:
+    """Bytes a run writes: its rows twice (``rows/`` and ``trajectory.npz``) and a checkpoint."""
+    rows = FLOAT * int(cfg.agents) * int(cfg.steps) * (len(TRAJECTORY_KEYS) + 3)
+    return 2 * rows + estimate(cfg)["predictors"]
