@@ -254,6 +254,7 @@ def prepare_folder(overrides: list[str], multirun: bool) -> list[str]:
     unless ``overwrite=true``, which removes that run first.
     """
     key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
+    given = any(o.lstrip("+~").partition("=")[0] == key for o in overrides)
     try:
         cfg = compose_config(sweep_jobs(overrides)[0] if multirun else overrides, with_hydra=True)
         folder = Path(str(OmegaConf.select(cfg, key)))
@@ -262,6 +263,8 @@ def prepare_folder(overrides: list[str], multirun: bool) -> list[str]:
             raise ConfigError("overwrite", f"must be true or false, got {overwrite!r}")
         _check_writable(key, folder)
         held = _held_run(folder, multirun)
+        if held and not given:  # named by the clock, and a run started in the same second
+            folder, held = _unused(folder), []
         if held and not overwrite:
             raise ConfigError(
                 key,
@@ -275,12 +278,19 @@ def prepare_folder(overrides: list[str], multirun: bool) -> list[str]:
     for name in held:
         path = folder / name
         shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
-    given = any(o.lstrip("+~").partition("=")[0] == key for o in overrides)
     if given:
         return []
     if not multirun:
         link_latest(folder)
     return [f"{key}={_quoted(str(folder))}"]
+
+
+def _unused(folder: Path) -> Path:
+    """``folder`` with the first suffix ``_1``, ``_2``, ... that names no existing folder."""
+    n = 1
+    while folder.with_name(f"{folder.name}_{n}").exists():
+        n += 1
+    return folder.with_name(f"{folder.name}_{n}")
 
 
 def _held_run(folder: Path, multirun: bool) -> list[str]:

@@ -147,12 +147,14 @@ class Recorder:
         rows = self._buffer[: self._held].float().cpu().numpy()  # (n, K, A)
         self._held = 0
         bad = _first_nonfinite(rows)
-        good = rows if bad is None else rows[: bad[0]]
-        if len(good):
-            self._save(good)
-        if bad is not None:
-            step, key, agent = bad
-            raise _nonfinite_error(rows[step, key, agent], self.done + step, self.keys[key], agent)
+        if bad is None:
+            self._save(rows)
+            return
+        step, key, agent = bad
+        error = _nonfinite_error(rows[step, key, agent], self.done + step, self.keys[key], agent)
+        if step:
+            self._save(rows[:step])  # every agent's rows before the failing step
+        raise error
 
     def _save(self, rows: np.ndarray) -> None:
         start, end = self.done, self.done + len(rows)

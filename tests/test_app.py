@@ -1,13 +1,12 @@
 """The app end to end: every config option builds, every preset runs and writes the outputs of
 DESIGN.md §6, runs are reproducible, a population equals its agents run alone, and the
-command line answers mistakes and NaNs with one line and no files (DESIGN.md §7).
+command line answers mistakes with one line and no files (DESIGN.md §7; NaNs: test_faults.py).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -241,17 +240,3 @@ def test_bad_input_is_one_line_and_no_files(case, bad_runs):
     assert len(lines) == 1 and lines[0].strip(), result.stderr
     assert BAD[case] in lines[0]
     assert not list(cwd.iterdir())
-
-
-def test_nan_stops_the_run(tmp_path):
-    folder = tmp_path / "run"
-    args = ["predictor=elman", "predictor.lr=1e30", "steps=20", f"hydra.run.dir={folder}"]
-    result = app(args, tmp_path)
-    assert result.returncode == 3, result.stderr
-    assert "Traceback" not in result.stderr
-    lines = result.stderr.splitlines()
-    assert len(lines) == 1 and lines[0].strip(), result.stderr
-    assert re.search(r"\bstep \d+", lines[0]) and re.search(r"\bagent \d+", lines[0]), lines[0]
-    assert any(re.search(rf"\b{key}\b", lines[0]) for key in TRAJECTORY_KEYS if len(key) > 1), lines[0]
-    assert not (folder / "trajectory.npz").exists()
-    assert not (folder / "metrics.json").exists()
