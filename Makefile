@@ -7,6 +7,14 @@ TORCH := torch==2.13.0
 
 .PHONY: install run test lint benchmark clean
 
+# `make run ARGS=predictor=elman agents=8` hands agents=8 to make, not to the app, which would
+# then run without it: refuse any command-line variable that is not one of this file's own
+OWN := ARGS VENV PYTHON STAMP TORCH
+STRAY := $(filter-out $(OWN),$(foreach v,$(.VARIABLES),$(if $(filter command line,$(origin $(v))),$(v))))
+ifneq ($(STRAY),)
+$(error $(STRAY): not a make variable; put every override in one quoted ARGS: make run ARGS="predictor=elman agents=8")
+endif
+
 install: $(STAMP)
 
 $(STAMP): pyproject.toml
