@@ -21,6 +21,7 @@ import itertools
 import os
 import re
 import shutil
+import signal
 import sys
 from pathlib import Path
 from typing import Any, ClassVar
@@ -402,6 +403,13 @@ def resume_run(overrides: list[str]) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
+    try:
+        _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C outside the run's loop (which saves and exits itself)
+        fail("interrupted", 128 + signal.SIGINT)
+
+
+def _main(argv: list[str] | None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     args, _ = get_args_parser().parse_known_args(argv)
     asks_info = args.help or args.hydra_help or args.cfg or args.info or args.shell_completion

@@ -171,7 +171,7 @@ def test_unwritable_folder_during_the_run_rescues_the_steps(tmp_path):
     assert f"cannot write {folder}" in line and "Permission denied" in line
     rescue = Path(line.rsplit(" saved in ", 1)[1])
     saved = trajectory(rescue / "trajectory.npz")
-    assert json.loads((rescue / "metrics.json").read_text())["steps_done"] == 40  # 3 chunks + the failed one (flush_every=10)
+    assert json.loads((rescue / "metrics.json").read_text())["steps_done"] == 40  # 3 chunks + the failed 4th
     reference = uninterrupted([], tmp_path / "ref", steps=100)
     assert_identical(saved, {key: array[:, :40] for key, array in reference.items()})
 

@@ -91,7 +91,7 @@ def test_failed_job_lets_the_others_run(tmp_path):
     lines = result.stderr.splitlines()
     assert len(lines) == 1 and "non-finite" in lines[0] and "step" in lines[0], result.stderr
     failed, good = sorted(p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith("."))
-    assert "job predictor=elman predictor.lr=1e30" in lines[0] and str(failed) in lines[0]
+    assert "job predictor=elman predictor.lr=1e+30" in lines[0] and str(failed) in lines[0]
     assert json.loads((failed / "metrics.json").read_text())["status"] == "failed"
     check_run_folder(good, agents=1, steps=STEPS)
 
