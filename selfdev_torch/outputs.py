@@ -54,7 +54,7 @@ class RowStore:
     """The rows of a run on disk: ``rows/<first step>.npy``, one ``(K, A, n)`` chunk per flush.
 
     Why chunk files rather than one growing file or an array store: a chunk is written once
-    (temp file, fsync, rename), so a crash or a full disk can never damage the chunks written
+    (temp file, rename), so a crash or a full disk can never damage the chunks written
     before it, whereas an append can leave a file half-written; ``.npy`` is numpy's own format,
     so no dependency is added; and a resumed run drops the chunks after its checkpoint by
     deleting files. ``trajectory.npz`` is assembled from the chunks, one array at a time.
@@ -73,7 +73,19 @@ class RowStore:
         """Rows ``(n, K, A)`` of steps ``start, ..., start + n - 1``."""
         self.folder.mkdir(exist_ok=True)
         chunk = np.ascontiguousarray(rows.transpose(1, 2, 0))  # (K, A, n)
-        write_atomic(self.folder / f"{start:012d}.npy", lambda f: np.save(f, chunk))
+        # renamed into place whole, not fsynced: a crashed or killed process loses nothing,
+        # and an fsync per flush would cost more than the steps between flushes on a fast
+        # machine; after a system crash, covered() tells a resume what is missing
+        write_atomic(self.folder / f"{start:012d}.npy", lambda f: np.save(f, chunk), durable=False)
+
+    def covered(self) -> int:
+        """The steps the chunks hold, from 0 on; a gap raises ``OSError``."""
+        end = 0
+        for start, path in self.chunks():
+            if start != end:
+                raise OSError(f"{self.folder} lacks the rows of steps {end} to {start - 1}")
+            end += np.load(path, mmap_mode="r").shape[-1]
+        return end
 
     def truncate(self, steps: int) -> None:
         """Deletes the chunks from step ``steps`` on (a resumed run computes them again)."""
@@ -204,25 +216,27 @@ def summarise(trajectory: dict[str, np.ndarray]) -> dict[str, float]:
     return {key: _tail_mean(value) for key, value in trajectory.items()}
 
 
-def write_atomic(path: Path, write) -> None:
+def write_atomic(path: Path, write, durable: bool = True) -> None:
     """Calls ``write(file)`` on a temporary file beside ``path``, then renames it to ``path``.
 
-    The file is fsynced before the rename and the folder after it, so after a crash ``path``
-    holds either its old content or the whole new one.
+    ``durable``: the file is fsynced before the rename and the folder after it, so even after
+    a system crash ``path`` holds either its old content or the whole new one.
     """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as handle:
             write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
+            if durable:
+                handle.flush()
+                os.fsync(handle.fileno())
         os.chmod(tmp, 0o644)  # mkstemp makes 0600; outputs are ordinary files
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    _fsync_folder(path.parent)
+    if durable:
+        _fsync_folder(path.parent)
 
 
 def _fsync_folder(folder: Path) -> None:

@@ -200,6 +200,8 @@ class Runner:
             self.simulation.load_state_dict(state["simulation"])
             self.start, self.wall_before = state["steps_done"], state["wall_s"]
         self.store.truncate(self.start)  # rows after the checkpoint are computed again
+        if resume:
+            self._check_rows()
         folder.mkdir(parents=True, exist_ok=True)
         self.writer = SummaryWriter(str(folder / "tb"), purge_step=self.start if resume else None)
         if not resume:
@@ -210,6 +212,16 @@ class Runner:
             store=self.store, start=self.start,
         )  # fmt: skip
         self.every = checkpoint_every(cfg)
+
+    def _check_rows(self) -> None:
+        """The rows on disk are those of the steps before the checkpoint, all of them."""
+        try:
+            covered = self.store.covered()
+        except OSError as error:
+            raise ConfigError("resume", f"{error}; the run cannot be resumed") from None
+        if covered != self.start:
+            message = f"{self.store.folder} holds {covered} steps, the checkpoint {self.start}"
+            raise ConfigError("resume", f"{message}; the run cannot be resumed")
 
     def run(self) -> dict[str, Any]:
         stop = StopSignals()
