@@ -68,6 +68,14 @@ def _hidden(cfg: DictConfig) -> int:
     return _get(node, "hidden", 0) * (_get(node, "members", 1) if _kind(node) == "Ensemble" else 1)
 
 
+def _pixels(resolution: Any) -> int:
+    """``width * height`` of a camera; 0 for a value the environment will refuse itself."""
+    values = list(resolution) if isinstance(resolution, list | tuple) or OmegaConf.is_list(resolution) else []
+    if len(values) != 2 or not all(isinstance(v, int) and v > 0 for v in values):
+        return 0
+    return values[0] * values[1]
+
+
 def estimate(cfg: DictConfig) -> dict[str, int]:
     """Bytes of each part: ``predictors``, ``candidate rollouts``, ``recorder``, ``windows``, ``camera``."""
     agents, steps = int(cfg.agents), int(cfg.steps)
@@ -86,13 +94,13 @@ def estimate(cfg: DictConfig) -> dict[str, int]:
     windows = 2 * _get(motivation, "familiarity_window", 100) + DIM_S * _get(
         motivation, "stability_window", 10
     )
-    width, height = OmegaConf.select(cfg, "env.resolution", default=None) or (0, 0)
+    pixels = _pixels(OmegaConf.select(cfg, "env.resolution", default=None))
     return {
         "predictors": FLOAT * agents * state,
         "candidate rollouts": FLOAT * agents * candidates * rollout,
         "recorder": 2 * FLOAT * agents * keys * flush,  # the device buffer and its host copy
         "windows": FLOAT * agents * windows,
-        "camera": 4 * FLOAT * agents * int(width) * int(height),
+        "camera": 4 * FLOAT * agents * pixels,
     }
 
 
