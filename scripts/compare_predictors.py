@@ -303,9 +303,12 @@ def read_run(folder: Path) -> RunInfo:
     overrides = list(OmegaConf.load(overrides_file)) if overrides_file.is_file() else None
     info = RunInfo(folder, *describe(overrides, cfg), cfg)
     if (folder / "trajectory.npz").is_file() and (folder / "metrics.json").is_file():
+        metrics = json.loads((folder / "metrics.json").read_text())
+        if metrics.get("status", "complete") != "complete":  # failed or interrupted: incomplete
+            return info
         with np.load(folder / "trajectory.npz") as data:
             info.trajectory = {key: data[key] for key in data.files}
-        info.metrics = json.loads((folder / "metrics.json").read_text())
+        info.metrics = metrics
     return info
 
 
@@ -436,7 +439,7 @@ def markdown(groups: list[Group], stats: list[dict], failed: list[str]) -> str:
     text = f"# Predictor comparison\n\n{note}\n## Prediction error\n\n{errors}\n"
     text += f"## Final motivation and speed\n\n{motivation}"
     if failed:
-        text += "\n## Failed or incomplete runs (no trajectory.npz or metrics.json)\n\n"
+        text += "\n## Failed or incomplete runs (not complete, or no trajectory.npz or metrics.json)\n\n"
         text += "".join(f"- {line}\n" for line in failed)
     return text
 

@@ -267,18 +267,19 @@ def prepare_folder(overrides: list[str], multirun: bool) -> list[str]:
         if held and not given:  # named by the clock, and a run started in the same second
             folder, held = _unused(folder), []
         if held and not overwrite:
-            raise ConfigError(
-                key,
-                f"{folder} already holds a run ({', '.join(held)}); overwrite=true replaces it, "
-                f"resume={folder} continues it",
-            )
+            other = f"or choose another {key}" if multirun else f"resume={folder} continues it"
+            message = f"{folder} already holds a run ({', '.join(held)}); overwrite=true replaces it"
+            raise ConfigError(key, f"{message}, {other}")
         if not multirun:
             _check_disk(key, folder, cfg)
     except ConfigError as error:
         fail(str(error), EXIT_CONFIG)
-    for name in held:
+    for name in held:  # overwrite=true: the old run goes wholly, whatever else is there stays
         path = folder / name
-        shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
     if given:
         return []
     if not multirun:

@@ -75,8 +75,7 @@ def check_sizes(cfg: DictConfig) -> torch.device:
     seed = checks.integer("seed", cfg.get("seed"), 0)
     if seed + agents - 1 > MAX_SEED:  # agent i's seed, seed + i, is an int64
         raise ConfigError("seed", f"must be an integer in [0, {MAX_SEED - agents + 1}] with agents={agents}")
-    flush = checks.integer("log.flush_every", OmegaConf.select(cfg, "log.flush_every"), 1)
-    cfg.log.flush_every = min(flush, cfg.steps)  # a longer buffer would never fill
+    checks.integer("log.flush_every", OmegaConf.select(cfg, "log.flush_every"), 1)  # capped at steps
     checkpoint_every(cfg)
     device = resolve_device(cfg.get("device"))
     sizes.check(cfg, device)

@@ -20,7 +20,9 @@ import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from selfdev_torch import checkpoint, cli, sizes
+from selfdev_torch.outputs import Recorder
 from selfdev_torch.run import build, run
+from selfdev_torch.types import TRAJECTORY_KEYS
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 APP = [sys.executable, "-m", "selfdev_torch"]
@@ -277,10 +279,11 @@ def test_multirun_checks_every_combination_before_any_job(capsys, tmp_path, monk
     assert "initial_head[0]" in line and not list(tmp_path.iterdir())
 
 
-def test_flush_every_is_capped_at_steps(make_cfg):
-    cfg = make_cfg("log.flush_every=100000000", steps=10)
-    build(cfg)
-    assert cfg.log.flush_every == 10
+def test_flush_every_is_capped_at_steps(tmp_path):
+    recorder = Recorder(2, 10, torch.device("cpu"), 10**8)  # would be 7 GB of buffer
+    assert recorder._buffer.shape == (10, len(TRAJECTORY_KEYS), 2)
+    cli.main(["steps=10", "log.flush_every=100000000", f"hydra.run.dir={tmp_path / 'run'}"])
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["steps_done"] == 10
 
 
 @pytest.mark.parametrize("predictor", ["prototype", "elman", "lstm", "mlp", "rls", "ensemble"])
