@@ -363,11 +363,15 @@ def resume_run(overrides: list[str]) -> None:
     """``resume=DIR``: continues the run in DIR from its checkpoint, with DIR's own config."""
     from selfdev_torch.run import check_config
 
+    paths = [o.partition("=")[2] for o in overrides if o.lstrip("+").startswith("resume=")]
+    rest = [o for o in overrides if not o.lstrip("+").startswith("resume=")]
     try:
-        given = {o.get_key_element(): o.value() for o in OverridesParser.create().parse_overrides(overrides)}
+        given = {o.get_key_element(): o.value() for o in OverridesParser.create().parse_overrides(rest)}
     except OverrideParseException as error:
         fail(f"command line: cannot parse: {str(error).splitlines()[0]}", EXIT_CONFIG)
-    folder = Path(str(given.pop("resume")))
+    folder = Path(paths[-1])  # taken as it is: a sweep job's folder name holds '=' and ','
+    if "hydra.run.dir" in given and Path(str(given["hydra.run.dir"])).resolve() != folder.resolve():
+        fail(f"hydra.run.dir: must be the folder resumed, {folder}, or left out", EXIT_CONFIG)
     others = [key for key in given if key not in RESUME_WITH]
     if others:
         fail(
@@ -375,8 +379,6 @@ def resume_run(overrides: list[str]) -> None:
             f"only {', '.join(RESUME_WITH)} may be given with it",
             EXIT_CONFIG,
         )
-    if "hydra.run.dir" in given and Path(str(given["hydra.run.dir"])).resolve() != folder.resolve():
-        fail(f"hydra.run.dir: must be the folder resumed, {folder}, or left out", EXIT_CONFIG)
     config_file = folder / ".hydra" / "config.yaml"
     if not config_file.is_file() or not checkpoint.exists(folder):
         fail(

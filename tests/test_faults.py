@@ -133,12 +133,12 @@ def test_signal_saves_the_steps_done_and_resumes(signum, status, tmp_path, capsy
 
 
 def test_resume_extends_a_complete_run(tmp_path, capsys):
-    folder = tmp_path / "run"
-    cli.main([*SMALL, "steps=60", f"checkpoint.every={EVERY}", f"hydra.run.dir={folder}"])
+    folder = tmp_path / "0_seed=0,steps=60"  # named as a sweep's job: resume= takes it as it is
+    cli.main([*SMALL, "steps=60", f"checkpoint.every={EVERY}", f"hydra.run.dir='{folder}'"])
     with pytest.raises(SystemExit) as exit_:  # complete: nothing to do without steps=
         cli.main([f"resume={folder}"])
     assert exit_.value.code == 2 and "steps=N with N > 60" in capsys.readouterr().err
-    cli.main([f"resume={folder}", "steps=100", f"hydra.run.dir={folder}"])
+    cli.main([f"resume={folder}", "steps=100", f"hydra.run.dir='{folder}'"])
     assert_identical(trajectory(folder / "trajectory.npz"), uninterrupted([], tmp_path / "ref", steps=100))
     with pytest.raises(SystemExit) as exit_:  # the run keeps its own config
         cli.main([f"resume={folder}", "predictor=elman"])
