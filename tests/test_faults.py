@@ -145,6 +145,17 @@ def test_resume_extends_a_complete_run(tmp_path, capsys):
     assert exit_.value.code == 2 and "predictor" in capsys.readouterr().err
 
 
+def test_resume_refuses_rows_that_miss_steps(tmp_path, capsys):
+    folder = tmp_path / "run"
+    cli.main([*SMALL, "steps=60", f"hydra.run.dir={folder}"])
+    (folder / "rows" / f"{20:012d}.npy").unlink()  # e.g. lost in a system crash
+    with pytest.raises(SystemExit) as exit_:
+        cli.main([f"resume={folder}", "steps=80"])
+    assert exit_.value.code == 2
+    line = single_line(capsys.readouterr().err)
+    assert "lacks the rows of steps 20 to 29" in line and "cannot be resumed" in line
+
+
 # the folder stops being writable after the third chunk of rows (os.replace is how every
 # output file lands, so failing it is what a read-only or full disk does to the run)
 UNWRITABLE = """
