@@ -1,14 +1,14 @@
 """The ``selfdev-run`` app (also ``python -m selfdev_torch``): a Hydra app with a preflight.
 
 Before Hydra creates a run folder, the preflight composes the config from the command line
-(each value of each swept key, for ``-m``), builds every part and checks every value, so a
-mistake ends with one line naming the key and what is allowed, exit status 2, and no files.
-For ``-m`` it also checks that the launcher can run the jobs (``hydra/launcher=...``).
+(for ``-m``, every job's: each combination of the swept values), checks the sizes against the
+memory and disk free, builds every part (for one agent) and checks every value, so a mistake
+ends with one line naming the key and what is allowed, exit status 2, and no files. For ``-m``
+it also checks that the launcher can run the jobs (``hydra/launcher=...``).
 
-For ``-m`` every job's full config (each combination of the swept values) is checked before
-any job starts. In a multirun a failed job does not stop the others: once all have run, each
-failure is reported in one line naming the job by its overrides, and the exit status is the
-first one's (2: config, 3: NaN/inf, 4: the run folder could not be written).
+In a multirun a failed job does not stop the others: once all have run, each failure is
+reported in one line naming the job by its overrides, and the exit status is the first one's
+(2: config, 3: NaN/inf, 4: the run folder could not be written).
 
 A run goes into a folder of its own: a folder that already holds a run is refused unless
 ``overwrite=true`` (replace it) or ``resume=DIR`` (continue it from its checkpoint). SIGINT and

@@ -110,7 +110,10 @@ def test_sigkill_then_resume_is_bit_identical(name, tmp_path, capsys):
     assert_identical(trajectory(folder / "trajectory.npz"), uninterrupted(KILLED[name], tmp_path / "ref"))
 
 
-@pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize(
+    ("signum", "status"),
+    [(signal.SIGINT, 130), pytest.param(signal.SIGTERM, 143, marks=SLOW)],  # the same path, another code
+)
 def test_signal_saves_the_steps_done_and_resumes(signum, status, tmp_path, capsys):
     folder = tmp_path / "run"
     args = [*SMALL, f"steps={STEPS}", f"checkpoint.every={EVERY}", f"hydra.run.dir={folder}"]
