@@ -20,7 +20,7 @@ import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from selfdev_torch import checkpoint, cli, sizes
-from selfdev_torch.outputs import Recorder
+from selfdev_torch.outputs import Recorder, RowStore
 from selfdev_torch.run import build, run
 from selfdev_torch.types import TRAJECTORY_KEYS
 
@@ -253,6 +253,7 @@ def refusal(capsys, overrides: list[str], multirun: bool = False) -> str:
 BAD = {  # a command line → what its one line must say
     "agents=1000000000": "agents, actuation.candidates: the run needs about",
     "predictor.capacity=100000000000": "agents, predictor: the run needs about",
+    "steps=1000000000000": "steps, agents: the outputs need about",
     "seed=99999999999999999999": "seed: must be an integer in [0, 9223372036854775807]",
     "seed=9223372036854775807 agents=2": "seed: must be an integer in [0, 9223372036854775806]",
     "+predictor.foo=1": "predictor.foo: no such argument; allowed: capacity, k",
@@ -291,6 +292,32 @@ def test_multirun_checks_every_combination_before_any_job(capsys, tmp_path, monk
     line = refusal(capsys, sweep, multirun=True)  # each value is fine alone; one pair is not
     assert line.startswith("selfdev-run: error: job env.pan_limits=[-10,10] env.initial_head=[50,0]: ")
     assert "initial_head[0]" in line and not list(tmp_path.iterdir())
+
+
+def test_streaming_holds_no_steps_in_memory(tmp_path):
+    """With a store, a billion-step recorder is its flush buffer alone; the rows go to disk
+    and trajectory.npz, assembled from them, reads as np.savez's file of the same arrays."""
+    keys = ("a", "b")
+    recorder = Recorder(3, 10**9, torch.device("cpu"), 4, keys=keys, store=RowStore(tmp_path, keys))
+    assert recorder.arrays is None and recorder._buffer.shape == (4, 2, 3)
+    rows = torch.arange(2 * 3 * 10, dtype=torch.float32).reshape(10, 2, 3)
+    for row in rows:
+        recorder.record({"a": row[0], "b": row[1]})
+    recorder.flush()
+    assert [start for start, _ in recorder.store.chunks()] == [0, 4, 8]
+    recorder.store.write_trajectory(tmp_path / "trajectory.npz", 10)
+    want = {"a": rows[:, 0].T.numpy(), "b": rows[:, 1].T.numpy()}  # (A, steps)
+    assert_identical(trajectory(tmp_path / "trajectory.npz"), want)
+
+
+def test_preflight_builds_one_agent_not_the_population(monkeypatch, capsys):
+    import selfdev_torch.run as runner
+
+    built = []
+    real = runner.build
+    monkeypatch.setattr(runner, "build", lambda cfg: built.append(cfg.agents) or real(cfg))
+    cli.preflight(["agents=5000", "steps=10"], multirun=False)
+    assert built == [1]
 
 
 def test_flush_every_is_capped_at_steps(tmp_path):
