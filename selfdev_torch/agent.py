@@ -144,7 +144,7 @@ class Agent:
         self.motivation.load_state_dict(state["motivation"])
         self.rng.load_state_dict(state["rng"])
         if "actuation" in state:
-            self.actuation.load_state_dict(state["actuation"])
+            self.actuation.load_state_dict(state["actuation"])  # type: ignore[attr-defined]
         self.states = Devices(*state["states"])
         self.s, self.motiv, self.sm_previous = state["s"], state["motiv"], state["sm_previous"]
         if state["sm"] is not None:

@@ -24,7 +24,7 @@ import shutil
 import signal
 import sys
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NoReturn
 
 import hydra
 from hydra._internal.utils import get_args_parser
@@ -45,7 +45,7 @@ EXIT_CONFIG, EXIT_NONFINITE, EXIT_OUTPUT = 2, 3, 4
 RUN_ENTRIES = (".hydra", "trajectory.npz", "metrics.json", checkpoint.FILE, "rows", "tb")
 
 
-def fail(message: str, status: int) -> None:
+def fail(message: str, status: int) -> NoReturn:
     """Ends the program with one line on stderr."""
     sys.stderr.write(f"selfdev-run: error: {message}\n")
     sys.exit(status)
@@ -385,6 +385,8 @@ def resume_run(overrides: list[str]) -> None:
             f"resume: {folder} holds no run to resume (it needs .hydra/config.yaml and {checkpoint.FILE})", 2
         )
     cfg = OmegaConf.load(config_file)
+    if not isinstance(cfg, DictConfig):
+        fail(f"resume: {config_file} is not a run's config", EXIT_CONFIG)
     for key in ("steps", "threads"):
         if key in given:
             cfg[key] = given[key]

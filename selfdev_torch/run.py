@@ -140,9 +140,8 @@ def _arguments(func: Any) -> tuple[list[str], bool]:
     """The argument names ``func`` takes and whether it takes any (``**kwargs`` to no one);
     a class's ``**kwargs`` passed on to its base add the base's names (MLP's)."""
     names: list[str] = []
-    for init in (
-        [c.__init__ for c in func.__mro__ if "__init__" in vars(c)] if isinstance(func, type) else [func]
-    ):
+    classes = func.__mro__ if isinstance(func, type) else ()
+    for init in [vars(c)["__init__"] for c in classes if "__init__" in vars(c)] or [func]:
         parameters = inspect.signature(init).parameters.values()
         names += [p.name for p in parameters if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)]
         if all(p.kind != p.VAR_KEYWORD for p in parameters):
