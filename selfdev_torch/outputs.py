@@ -112,9 +112,9 @@ class RowStore:
 
         write_atomic(path, write)
 
-    def summary(self, steps: int) -> dict[str, float]:
+    def summary(self, steps: int, extra: np.ndarray | None = None) -> dict[str, float]:
         """:func:`summarise` of the first ``steps`` steps, read key by key."""
-        return {key: _tail_mean(self.array(key, steps)) for key in self.keys}
+        return {key: _tail_mean(self.array(key, steps, extra)) for key in self.keys}
 
 
 class Recorder:

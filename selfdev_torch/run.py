@@ -271,8 +271,12 @@ class Runner:
         self.writer.flush()  # TensorBoard holds what the checkpoint holds
 
     def _finish(self, status: str, error: Exception | None) -> dict[str, Any]:
-        """Writes trajectory.npz and metrics.json of the steps done; rescues them if it cannot."""
-        done, agents = self.recorder.done, self.simulation.agent.agents
+        """Writes trajectory.npz and metrics.json of the steps done; rescues them if it cannot.
+
+        The steps done include the rows of a flush whose write failed (held in the recorder).
+        """
+        unsaved, agents = self.recorder.unsaved, self.simulation.agent.agents
+        done = self.recorder.done + (0 if unsaved is None else len(unsaved))
         metrics: dict[str, Any] = {
             "status": status,
             "steps": self.cfg.steps,
@@ -284,10 +288,10 @@ class Runner:
         if error is not None:
             metrics["error"] = str(error)
         try:
-            metrics["final"] = self.store.summary(done)
+            metrics["final"] = self.store.summary(done, extra=unsaved)
             if status == "complete":
                 log_hparams(self.writer, self.cfg, metrics)
-            self.store.write_trajectory(self.folder / "trajectory.npz", done)
+            self.store.write_trajectory(self.folder / "trajectory.npz", done, extra=unsaved)
             save_json(self.folder / "metrics.json", metrics)
         except OSError as failure:
             raise OutputError(self._rescue(failure, metrics)) from None
@@ -295,12 +299,14 @@ class Runner:
 
     def _rescue(self, failure: OSError, metrics: dict[str, Any]) -> str:
         """Saves the steps done outside the unwritable folder; returns the line saying where."""
-        rescue = Path(tempfile.mkdtemp(prefix="selfdev-rescue-"))
-        rows = self.recorder.unsaved
-        steps = self.recorder.done + (0 if rows is None else len(rows))
-        self.store.write_trajectory(rescue / "trajectory.npz", steps, extra=rows)
-        save_json(rescue / "metrics.json", {**metrics, "status": "failed", "steps_done": steps})
-        return f"cannot write {self.folder} ({failure}); the {steps} steps done are saved in {rescue}"
+        steps, cannot = metrics["steps_done"], f"cannot write {self.folder} ({failure})"
+        try:
+            rescue = Path(tempfile.mkdtemp(prefix="selfdev-rescue-"))
+            self.store.write_trajectory(rescue / "trajectory.npz", steps, extra=self.recorder.unsaved)
+            save_json(rescue / "metrics.json", {**metrics, "status": "failed"})
+        except OSError as error:
+            return f"{cannot}; nor could the {steps} steps done be saved elsewhere ({error})"
+        return f"{cannot}; the {steps} steps done are saved in {rescue}"
 
 
 def checkpoint_every(cfg: DictConfig) -> int:

@@ -164,21 +164,21 @@ def test_resume_refuses_rows_that_miss_steps(tmp_path, capsys):
 UNWRITABLE = """
 import os, sys
 from selfdev_torch import cli
-folder, real, count = sys.argv[1], os.replace, [0]
+folder, once, real, count = sys.argv[1], sys.argv[2] == "once", os.replace, [0]
 def replace(src, dst, *args, **kwargs):
     if str(dst).startswith(folder):
         count[0] += 1
-        if count[0] > 3:
+        if count[0] == 4 or count[0] > 4 and not once:
             raise PermissionError(13, "Permission denied", str(dst))
     return real(src, dst, *args, **kwargs)
 os.replace = replace
-cli.main(sys.argv[2:])
+cli.main(sys.argv[3:])
 """
 
 
 def test_unwritable_folder_during_the_run_rescues_the_steps(tmp_path):
     folder = tmp_path / "run"
-    args = [str(folder), *SMALL, "steps=100", "checkpoint.every=0", f"hydra.run.dir={folder}"]
+    args = [str(folder), "always", *SMALL, "steps=100", "checkpoint.every=0", f"hydra.run.dir={folder}"]
     result = subprocess.run(
         [sys.executable, "-c", UNWRITABLE, *args], cwd=tmp_path, env=ENV, capture_output=True, text=True
     )
@@ -237,6 +237,22 @@ def test_run_ends_with_a_summary_and_a_latest_link(tmp_path, capsys, monkeypatch
     runs = sorted(p for p in (tmp_path / "outputs" / "default").iterdir() if not p.is_symlink())
     assert len(runs) == 2 and folder in runs
     assert (tmp_path / "outputs" / "default" / "latest").resolve() == folder.resolve()
+
+
+@SLOW
+def test_a_write_that_fails_once_stops_the_run_with_every_step_in_its_folder(tmp_path):
+    folder = tmp_path / "run"
+    args = [str(folder), "once", *SMALL, "steps=100", "checkpoint.every=0", f"hydra.run.dir={folder}"]
+    result = subprocess.run(
+        [sys.executable, "-c", UNWRITABLE, *args], cwd=tmp_path, env=ENV, capture_output=True, text=True
+    )
+    assert result.returncode == cli.EXIT_OUTPUT, result.stderr
+    assert f"cannot write {folder}" in single_line(result.stderr)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert (metrics["status"], metrics["steps_done"]) == ("failed", 40)  # the failed chunk's rows too
+    reference = uninterrupted([], tmp_path / "ref", steps=100)
+    saved = trajectory(folder / "trajectory.npz")
+    assert_identical(saved, {key: array[:, :40] for key, array in reference.items()})
 
 
 # --- the preflight: sizes and bad values, in this process (the app calls the same functions)
