@@ -253,7 +253,8 @@ def read_run(folder: Path) -> RunInfo:
     overrides = list(OmegaConf.load(overrides_file)) if overrides_file.is_file() else None
     if (folder / "trajectory.npz").is_file() and (folder / "metrics.json").is_file():
         run = load_run(folder)
-        return RunInfo(folder, *describe(overrides, run.cfg), run.cfg, run.trajectory, run.metrics)
+        if run.metrics.get("status", "complete") == "complete":  # failed or interrupted: incomplete
+            return RunInfo(folder, *describe(overrides, run.cfg), run.cfg, run.trajectory, run.metrics)
     cfg = OmegaConf.load(folder / ".hydra" / "config.yaml")
     assert isinstance(cfg, DictConfig)
     return RunInfo(folder, *describe(overrides, cfg), cfg)

@@ -97,7 +97,7 @@ def markdown(groups: list[Group], stats: list[dict], failed: list[str]) -> str:
     text = f"# Predictor comparison\n\n{note}\n## Prediction error\n\n{errors}\n"
     text += f"## Final motivation and speed\n\n{motivation}"
     if failed:
-        text += "\n## Failed or incomplete runs (no trajectory.npz or metrics.json)\n\n"
+        text += "\n## Failed or incomplete runs (not complete, or no trajectory.npz or metrics.json)\n\n"
         text += "".join(f"- {line}\n" for line in failed)
     return text
 

@@ -83,7 +83,9 @@ def tracking_events(
     rolling = rolling_correlation(t["h_pan"], t["light_pan"], window)
     events = []
     for row in rolling:
-        lost, regained, holding = [], [], False
+        lost: list[int] = []
+        regained: list[int] = []
+        holding = False
         for step, value in enumerate(row):
             if np.isnan(value):
                 continue
