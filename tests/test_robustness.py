@@ -82,3 +82,20 @@ def test_report_verdicts(name):
     for key, check in expected["checks"].items():
         measured = result["checks"][key]
         assert (measured["passed"], measured["holds"]) == (check["passed"], check["holds"]), key
+
+
+def test_landscape_reproduces_the_agents_own_anticipation_and_outcome():
+    """At a probed step, the chosen candidate's predicted reward is the one the run recorded, and
+    its true reward is eq 11 on the Motiv the run then reached (light stability: σ_idpan + σ_idtilt)."""
+    from selfdev_torch.landscape import landscapes
+
+    t, found = landscapes("light_stability", 5, 120, [40, 80, 110])
+    assert [f.step for f in found] == [40, 80, 110]
+    for f in found:
+        executed = np.array([t["m_dpan"][0, f.step], t["m_dtilt"][0, f.step]])
+        chosen = int(np.argmin(np.abs(f.commands - executed).sum(1)))
+        assert np.allclose(f.commands[chosen], executed, atol=1e-4)
+        assert f.predicted[chosen] == pytest.approx(t["reward"][0, f.step], abs=1e-5)
+        after = t["sigma_idpan"][0, f.step + 1] + t["sigma_idtilt"][0, f.step + 1]
+        assert f.true[chosen] == pytest.approx(after, abs=1e-5)
+        assert f.predicted.shape == f.true.shape == (49,) and not f.pushes.any()
