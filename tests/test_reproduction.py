@@ -80,12 +80,15 @@ def test_predictability_learns_then_keeps_exploring():
     assert (t["h_pan"].max(1) > 20).sum() >= 3 and (t["h_pan"].min(1) < -20).sum() >= 3
 
 
-def test_familiarity_ends_against_a_head_limit():
-    """Section 3.3, the shortfall: each agent covers one side and most end at a head limit."""
+def test_familiarity_covers_most_of_the_range_but_not_every_agent():
+    """Section 3.3, the shortfall: most agents now cross the whole pan range (88% of its bins on
+    average; 54% when pushing into a limit was a candidate), but not all, and some still end at a
+    head limit (2 of 8; 7 before)."""
     claim = claims_of("familiarity")["fig05_covers_pan_range"]
     assert claim.numbers["bins_visited_by_population"] == 1.0  # both sides, over the population
-    assert 0.45 < claim.numbers["bins_visited_mean"] < 0.7
-    assert claim.numbers["agents_ending_at_a_head_limit"] >= AGENTS // 2
+    assert claim.numbers["bins_visited_mean"] > 0.8
+    assert min(claim.numbers["bins_visited_per_agent"]) < 0.9 and not claim.holds
+    assert 1 <= claim.numbers["agents_ending_at_a_head_limit"] <= AGENTS // 2
 
 
 def test_light_scene_tracking_moves_on_to_other_maxima():
