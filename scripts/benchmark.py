@@ -30,7 +30,7 @@ def measure(overrides: list[str], agents: int, steps: int, warmup: int, device: 
     cfg = compose_config([*overrides, f"agents={agents}", f"steps={warmup + steps}", f"device={device}"])
     agent, env, dev = build(cfg)
     recorder = Recorder(agents, warmup + steps, dev, cfg.log.flush_every)
-    sim = Simulation(agent, env, cfg.seed)
+    sim = Simulation(agent, env)
     sim.run(warmup, recorder, progress=False)
     if dev.type == "cuda":
         torch.cuda.synchronize()

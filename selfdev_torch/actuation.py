@@ -62,6 +62,8 @@ class Actuation:
         epsilon: probability of choosing a random candidate instead of the best (0: the paper).
         tie_tolerance: candidates within this of the best reward count as tied; ties are
             broken at random, which is what lets untrained predictors explore.
+        reward: the :class:`Reward` of eq 11 that evaluates each anticipated Motiv (the agent's
+            motivation holds the same one).
         reachable: clip each candidate to the move the head can still make from where it is
             (the agent gives the bounds), so that every command pushing into a head limit
             becomes the one move that stops at the limit. The paper leaves open whether the
@@ -77,6 +79,8 @@ class Actuation:
         epsilon: float = 0.0,
         tie_tolerance: float = 1e-6,
         reachable: bool = True,
+        *,
+        reward: Reward,
     ) -> None:
         self.candidates = checks.integer("candidates", candidates, 1)
         self.horizon = checks.integer("horizon", horizon, 1)
@@ -84,6 +88,7 @@ class Actuation:
         self.epsilon = checks.number("epsilon", epsilon, 0.0, 1.0)
         self.tie_tolerance = checks.number("tie_tolerance", tie_tolerance, 0.0)
         self.reachable = checks.boolean("reachable", reachable)
+        self.reward = reward  # eq 11, shared with the motivation that computes the variables
 
     def act(
         self,
@@ -91,7 +96,6 @@ class Actuation:
         motiv: Tensor,
         predictors: Devices,
         states: Devices,
-        reward: Reward,
         rng: AgentRNG,
         bounds: tuple[Tensor, Tensor] | None = None,
     ) -> tuple[Tensor, Tensor]:
@@ -104,7 +108,7 @@ class Actuation:
         copies = None
         if self.reachable and bounds is not None:
             commands, copies = clip_to_reach(commands, *bounds)
-        returns = self.anticipate(commands, sensory, motiv, predictors, states, reward)
+        returns = self.anticipate(commands, sensory, motiv, predictors, states)
         choice = self.select(returns, rng, copies)
         agent = torch.arange(sensory.shape[0], device=sensory.device)
         return commands[agent, choice], returns[agent, choice]
@@ -116,7 +120,6 @@ class Actuation:
         motiv: Tensor,
         predictors: Devices,
         states: Devices,
-        reward: Reward,
     ) -> Tensor:
         """Anticipation and evaluation: ``R_i = Σ_j R(Motiv^(t+j))`` of eq 15; → ``(A, N)``.
 
@@ -133,7 +136,7 @@ class Actuation:
             s_hat, state_s = _predict(predictors.s, x, state_s)
             m_hat, state_m = _predict(predictors.m, x, state_m)
             motiv_hat, state_motiv = _predict(predictors.motiv, x, state_motiv)
-            total = total + reward(motiv_hat, previous)
+            total = total + self.reward(motiv_hat, previous)
             previous = motiv_hat
             x = torch.cat([m_hat, s_hat], dim=-1)
         return total

@@ -45,6 +45,7 @@ class Agent:
         self.predictors = build_devices(predictors, rng)
         self.motivation, self.actuation = motivation, actuation
         self.normalisation = Normalisation(motor_ranges, sensory_ranges, self.device)
+        self.root_rng = rng  # the population's streams: the environment takes its child too
         self.rng = rng.child("actuation")
         # the loop's variables, normalised; reset() starts them from S(0)
         self.s = torch.zeros(self.agents, DIM_S, device=self.device)  # S(t)
@@ -86,9 +87,7 @@ class Agent:
             _, advanced = self.predictors.m.predict(self.sm_previous[:, None], states.m)
             states = states._replace(m=squeeze_state(advanced))
         bounds = self.normalisation.reach(self.s) if self.actuation.reachable else None
-        command, expected = self.actuation.act(
-            self.s, self.motiv, self.predictors, states, self.motivation.reward, self.rng, bounds
-        )
+        command, expected = self.actuation.act(self.s, self.motiv, self.predictors, states, self.rng, bounds)
         if self.sm_previous is None:
             error_m = torch.ones(self.agents, device=self.device)
         else:

@@ -55,7 +55,7 @@ def landscapes(
     """
     cfg = compose_config([f"experiment={preset}", "agents=1", f"steps={steps}", f"seed={seed}", *overrides])
     agent, env, device = build(cfg)
-    simulation = Simulation(agent, env, seed)
+    simulation = Simulation(agent, env)
     recorder = Recorder(1, steps, device, cfg.log.flush_every)
     found = []
     for t in range(steps):
@@ -72,9 +72,7 @@ def _landscape(agent: Any, env: Any, step: int, radius: float, scene: Scene) -> 
     if actuation.reachable:
         low, high = agent.normalisation.reach(agent.s)
         commands = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
-    predicted = actuation.anticipate(
-        commands, agent.s, agent.motiv, agent.predictors, agent.states, agent.motivation.reward
-    )[0]
+    predicted = actuation.anticipate(commands, agent.s, agent.motiv, agent.predictors, agent.states)[0]
     in_units = agent.normalisation.motor_units(commands[0])
     true = []
     for n in range(commands.shape[1]):

@@ -54,7 +54,7 @@ def run_population(
     )
     agent, env, device = build(cfg)
     recorder = Recorder(agents, preset.steps, device, cfg.log.flush_every)
-    Simulation(agent, env, seed).run(preset.steps, recorder, progress=False)
+    Simulation(agent, env).run(preset.steps, recorder, progress=False)
     recorder.flush()
     return recorder.trajectory(), Scene.of(env)
 

@@ -106,7 +106,7 @@ def build(cfg: DictConfig) -> tuple[Agent, Environment, torch.device]:
     env = instantiate(cfg.env, "env")
     reward = instantiate(cfg.motivation.get("reward"), "motivation.reward")
     motivation = instantiate(cfg.motivation, "motivation", reward=reward)
-    actuation = instantiate(cfg.actuation, "actuation")
+    actuation = instantiate(cfg.actuation, "actuation", reward=reward)
     factories = Devices(*(_predictor_factory(cfg, name) for name in Devices._fields))
     rng = AgentRNG.for_population(cfg.seed, cfg.agents, device)
     try:
@@ -193,7 +193,7 @@ class Runner:
         from torch.utils.tensorboard import SummaryWriter  # slow import: only once the config is good
 
         self.cfg, self.folder = cfg, folder
-        self.simulation = Simulation(agent, env, cfg.seed)
+        self.simulation = Simulation(agent, env)
         self.store = RowStore(folder, self.simulation.keys)
         self.start, self.wall_before = 0, 0.0
         if resume:
@@ -341,9 +341,9 @@ class StopSignals:
 class Simulation:
     """The closed loop of one population: agent and environment stepping together (docs/architecture.md)."""
 
-    def __init__(self, agent: Agent, env: Environment, seed: int) -> None:
+    def __init__(self, agent: Agent, env: Environment) -> None:
         self.agent, self.env = agent, env
-        self.rng = AgentRNG.for_population(seed, agent.agents, agent.device).child("environment")
+        self.rng = agent.root_rng.child("environment")  # the agent's root stream, built once
         self.reset()
 
     @property

@@ -17,9 +17,14 @@ def rng_for(agents: int, seed: int = 0) -> AgentRNG:
     return AgentRNG.for_population(seed, agents).child("actuation")
 
 
-def make(candidates: int, horizon: int = 1, **kwargs) -> Actuation:
+ANY_REWARD = Reward(alpha=[1.0] * 6)
+
+
+def make(candidates: int, horizon: int = 1, reward: Reward = ANY_REWARD, **kwargs) -> Actuation:
     """An actuation for any N (the default grid generator needs a square N)."""
-    return Actuation(candidates=candidates, horizon=horizon, generator=RandomCandidates, **kwargs)
+    return Actuation(
+        candidates=candidates, horizon=horizon, generator=RandomCandidates, reward=reward, **kwargs
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -71,7 +76,7 @@ def test_actuation_bad_arguments_are_config_errors():
         ({"candidates": 9, "horizon": 1, "epsilon": 1.5}, "epsilon"),
     ):
         with pytest.raises(ConfigError) as info:
-            Actuation(**kwargs)
+            Actuation(**kwargs, reward=ANY_REWARD)
         assert info.value.key == key
 
 
@@ -228,11 +233,11 @@ NO_STATES = Devices(None, None, None)
 
 
 def anticipate(horizon: int, predictors: Devices, states: Devices = NO_STATES):
-    actuation = make(2, horizon)
+    actuation = make(2, horizon, Reward(**REWARD))
     commands = COMMANDS.expand(2, 2, 2)
     sensory = SENSORY.expand(2, 4)
     motiv = torch.tensor([[0.5] * 6, [0.9] * 6])
-    return actuation.anticipate(commands, sensory, motiv, predictors, states, Reward(**REWARD))
+    return actuation.anticipate(commands, sensory, motiv, predictors, states)
 
 
 @pytest.mark.parametrize("horizon", [1, 2, 3])
@@ -279,11 +284,9 @@ def test_anticipate_clips_predictions_to_unit_range():
         return torch.full((*x.shape[:-1], 4), 1.5)
 
     predictors = Devices(m=Fake(2, fake_m), s=Fake(4, wild_s), motiv=Fake(6, wild_motiv))
-    actuation = make(2, 2)
     reward = Reward(alpha=[1.0, 1.0, 0.0, 0.0, 0.0, 0.0], functions=["max"] * 6)
-    total = actuation.anticipate(
-        COMMANDS[None], SENSORY[None], torch.zeros(1, 6), predictors, NO_STATES, reward
-    )
+    actuation = make(2, 2, reward)
+    total = actuation.anticipate(COMMANDS[None], SENSORY[None], torch.zeros(1, 6), predictors, NO_STATES)
     # P^ = 1.7 -> 1, F^ = -0.3 -> 0: R = 1 per step
     assert_close(total, torch.tensor([[2.0, 2.0]]))
     # Ŝ = 1.5 is fed back as 1
@@ -292,11 +295,11 @@ def test_anticipate_clips_predictions_to_unit_range():
 
 def test_act_returns_best_grid_command_and_its_return():
     predictors = Devices(m=Fake(2, fake_m), s=Fake(4, fake_s), motiv=Fake(6, fake_motiv))
-    actuation = Actuation(candidates=9, horizon=1)  # the default grid
     reward = Reward(alpha=[1.0, 1.0, 0.0, 0.0, 0.0, 0.0], functions=["max"] * 6)
+    actuation = Actuation(candidates=9, horizon=1, reward=reward)  # the default grid
     # R = P^ + F^ = m_dpan + m_dtilt: the best grid command is (1, 1), R = 2
     command, expected = actuation.act(
-        SENSORY.expand(3, 4), torch.zeros(3, 6), predictors, NO_STATES, reward, rng_for(3)
+        SENSORY.expand(3, 4), torch.zeros(3, 6), predictors, NO_STATES, rng_for(3)
     )
     assert torch.equal(command, torch.ones(3, 2))
     assert_close(expected, torch.full((3,), 2.0))
@@ -304,10 +307,10 @@ def test_act_returns_best_grid_command_and_its_return():
 
 def test_act_with_random_candidates_picks_the_best_drawn_one():
     predictors = Devices(m=Fake(2, fake_m), s=Fake(4, fake_s), motiv=Fake(6, fake_motiv))
-    actuation = Actuation(candidates=16, horizon=1, generator=RandomCandidates)
     reward = Reward(alpha=[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], functions=["max"] * 6)
+    actuation = Actuation(candidates=16, horizon=1, generator=RandomCandidates, reward=reward)
     command, expected = actuation.act(
-        SENSORY.expand(2, 4), torch.zeros(2, 6), predictors, NO_STATES, reward, rng_for(2, 7)
+        SENSORY.expand(2, 4), torch.zeros(2, 6), predictors, NO_STATES, rng_for(2, 7)
     )
     drawn = RandomCandidates(16).generate(2, rng_for(2, 7))  # the same stream, the same draw
     best = drawn[..., 0].argmax(-1)  # R = P^ = m_dpan
@@ -363,7 +366,7 @@ def test_reachable_agent_never_commands_past_a_limit():
     cfg = compose_config(["experiment=predictability", "agents=4", "steps=300", "seed=11"])
     agent, env, device = build(cfg)
     recorder = Recorder(4, 300, device, 100)
-    Simulation(agent, env, 11).run(300, recorder, progress=False)
+    Simulation(agent, env).run(300, recorder, progress=False)
     recorder.flush()
     t = recorder.trajectory()
     goal_pan, goal_tilt = t["h_pan"] + t["m_dpan"], t["h_tilt"] + t["m_dtilt"]

@@ -39,7 +39,6 @@ class FakePredictor:
 
 class FakeMotivation:
     predictability_from = "error"
-    reward = "the reward"
 
     def __init__(self, log):
         self.log = log
@@ -61,9 +60,9 @@ class FakeActuation:
     def __init__(self, log):
         self.log = log
 
-    def act(self, s, motiv, predictors, states, reward, rng, bounds):
+    def act(self, s, motiv, predictors, states, rng, bounds):
         assert bounds is None
-        self.log.add("actuation.act", s.clone(), motiv.clone(), states.m.clone(), reward)
+        self.log.add("actuation.act", s.clone(), motiv.clone(), states.m.clone())
         return torch.tensor([[1.0, 0.5]]).expand(s.shape[0], 2), torch.full((s.shape[0],), 2.0)
 
 
@@ -112,7 +111,6 @@ def test_one_step_in_order():
     assert [e[0] for e in log] == ["m.predict", "actuation.act", "m.learn"]
     torch.testing.assert_close(log[0][1][:, 0], sm0)
     assert torch.equal(log[1][3], torch.ones(A, 1))  # advanced state: initial 0 + 1
-    assert log[1][4] == "the reward"
     torch.testing.assert_close(log[2][1], sm0)
     torch.testing.assert_close(log[2][2], torch.tensor([[1.0, 0.5]]).expand(A, 2))  # M(1) normalised
     assert torch.equal(log[2][3], torch.zeros(A, 1))

@@ -27,7 +27,7 @@ def run_preset(name: str) -> dict[str, np.ndarray]:
     cfg = compose_config([f"experiment={name}", f"agents={AGENTS}", f"steps={STEPS}", "seed=0"])
     agent, env, device = build(cfg)
     recorder = Recorder(AGENTS, STEPS, device, 100)
-    Simulation(agent, env, cfg.seed).run(STEPS, recorder, progress=False)
+    Simulation(agent, env).run(STEPS, recorder, progress=False)
     recorder.flush()
     SCENES[name] = Scene.of(env)
     return recorder.trajectory()

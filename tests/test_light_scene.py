@@ -54,7 +54,7 @@ def run_trajectory(overrides: list[str], steps: int, agents: int) -> dict[str, n
     cfg = compose_config([*overrides, f"steps={steps}", f"agents={agents}"])
     agent, env, device = build(cfg)
     recorder = Recorder(agents, steps, device, 50)
-    Simulation(agent, env, cfg.seed).run(steps, recorder, progress=False)
+    Simulation(agent, env).run(steps, recorder, progress=False)
     recorder.flush()
     return recorder.trajectory()
 

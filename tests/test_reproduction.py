@@ -41,7 +41,7 @@ def run_preset(name: str) -> tuple[dict[str, np.ndarray], analysis.Scene]:
     cfg = compose_config([f"experiment={name}", f"agents={AGENTS}", f"seed={SEED}"])
     agent, env, device = build(cfg)
     recorder = Recorder(AGENTS, cfg.steps, device, cfg.log.flush_every)
-    Simulation(agent, env, cfg.seed).run(cfg.steps, recorder, progress=False)
+    Simulation(agent, env).run(cfg.steps, recorder, progress=False)
     recorder.flush()
     return recorder.trajectory(), analysis.Scene.of(env)
 
