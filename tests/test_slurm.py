@@ -8,6 +8,7 @@ one started for this module (as root). Skips when the SLURM binaries are absent.
 from __future__ import annotations
 
 import csv
+import json
 import os
 import shutil
 import subprocess
@@ -108,7 +109,8 @@ def test_failed_job_is_reported_with_its_overrides(slurm_env, tmp_path):
     bad = folder / f"1_predictor.lr=1e+30,predictor=elman,steps={STEPS}"
     assert len(lines) == 1 and "non-finite" in lines[0] and str(bad) in lines[0], result.stderr
     first, failed, last = job_folders(folder)
-    assert failed == bad and not (bad / "metrics.json").exists()
+    assert failed == bad  # its steps before the NaN are kept, marked failed
+    assert json.loads((bad / "metrics.json").read_text())["status"] == "failed"
     for job in (first, last):
         check_run_folder(job, agents=1, steps=STEPS)
 
