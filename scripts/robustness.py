@@ -49,12 +49,10 @@ def main(argv: list[str] | None = None) -> int:
     baseline_overrides = tuple(shlex.split(args.baseline))
     results, baseline = {}, {}
     for name in args.presets:
-        preset = robustness.PRESETS[name]
-        if args.steps:
-            preset = robustness.Preset(name, args.steps, preset.overrides)
-        results[name] = _evaluate(preset, args.agents, args.seed, ())
+        steps = args.steps or robustness.PRESETS[name]
+        results[name] = _evaluate(name, steps, args.agents, args.seed, ())
         if baseline_overrides:
-            baseline[name] = _evaluate(preset, args.agents, args.seed, baseline_overrides)
+            baseline[name] = _evaluate(name, steps, args.agents, args.seed, baseline_overrides)
         print(
             f"{name}: "
             + ", ".join(f"{k} {c['passed']}/{c['agents']}" for k, c in results[name]["checks"].items())
@@ -83,9 +81,9 @@ def _write(out: Path, meta: dict, results: dict, baseline: dict) -> int:
     return 0
 
 
-def _evaluate(preset: robustness.Preset, agents: int, seed: int, overrides: tuple[str, ...]) -> dict:
-    trajectory, scene = robustness.run_population(preset, agents, seed, overrides)
-    return robustness.evaluate(preset.name, trajectory, scene).as_dict()
+def _evaluate(name: str, steps: int, agents: int, seed: int, overrides: tuple[str, ...]) -> dict:
+    trajectory, scene = robustness.run_population(name, steps, agents, seed, overrides)
+    return robustness.evaluate(name, trajectory, scene).as_dict()
 
 
 def _explain(baseline: dict, overrides: tuple[str, ...], seed: int) -> tuple[str, bytes]:
@@ -97,7 +95,7 @@ def _explain(baseline: dict, overrides: tuple[str, ...], seed: int) -> tuple[str
         if checks.get(key, {}).get("failing_agents"):
             name, agent = "light_stability", checks[key]["failing_agents"][0]
             break
-    steps = baseline.get(name, {}).get("steps", robustness.PRESETS[name].steps)
+    steps = baseline.get(name, {}).get("steps", robustness.PRESETS[name])
     probe = list(range(max(0, steps - 600), steps, 15))
     before_t, before = landscape.landscapes(name, seed + agent, steps, probe, overrides)
     _, after = landscape.landscapes(name, seed + agent, steps, probe)

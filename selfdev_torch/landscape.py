@@ -18,7 +18,7 @@ import torch
 from selfdev_torch.analysis import Scene
 from selfdev_torch.config import compose_config
 from selfdev_torch.outputs import Recorder
-from selfdev_torch.robustness import LIMIT_TOLERANCE
+from selfdev_torch.robustness import at_limit
 from selfdev_torch.run import Simulation, build
 
 
@@ -95,7 +95,8 @@ def _landscape(agent: Any, env: Any, step: int, radius: float, scene: Scene) -> 
     goal = head.cpu().numpy() + in_units.cpu().numpy()  # (N, 2)
     low = np.array([scene.pan_limits[0], scene.tilt_limits[0]]) - 1e-3
     high = np.array([scene.pan_limits[1], scene.tilt_limits[1]]) + 1e-3
-    near = _near_limit(head.cpu().numpy(), scene)
+    pan, tilt = head.cpu().numpy()
+    near = bool(at_limit({"h_pan": np.array(pan), "h_tilt": np.array(tilt)}, scene))
     pushes = ((goal < low) | (goal > high)).any(-1) & near
     return Landscape(
         step,
@@ -109,15 +110,6 @@ def _landscape(agent: Any, env: Any, step: int, radius: float, scene: Scene) -> 
         commands_near,
         pushes,
         near,
-    )
-
-
-def _near_limit(head: np.ndarray, scene: Scene) -> bool:
-    (pan_low, pan_high), (tilt_low, tilt_high) = scene.pan_limits, scene.tilt_limits
-    pan, tilt = head
-    tol = LIMIT_TOLERANCE
-    return bool(
-        pan <= pan_low + tol or pan >= pan_high - tol or tilt <= tilt_low + tol or tilt >= tilt_high - tol
     )
 
 

@@ -25,36 +25,26 @@ LIMIT_TOLERANCE = 1.0  # degrees: the head is "at a limit" within this of a pan 
 COVERAGE_STEPS = (1000, 3000, 5000)
 
 
-@dataclass
-class Preset:
-    """How the report runs one preset: steps and the per-agent checks of :func:`verdicts`."""
-
-    name: str
-    steps: int
-    overrides: tuple[str, ...] = ()
-
-
+# the presets the report runs, and their steps: long enough for the head to get stuck, or not
 PRESETS = {
-    "light_stability": Preset("light_stability", 3000),
-    "head_stability": Preset("head_stability", 3000),
-    "predictability": Preset("predictability", 3000),
-    "familiarity": Preset("familiarity", 5000),
-    "aibo": Preset("aibo", 3000),
+    "light_stability": 3000,
+    "head_stability": 3000,
+    "predictability": 3000,
+    "familiarity": 5000,
+    "aibo": 3000,
 }
 
 
 def run_population(
-    preset: Preset, agents: int, seed: int, overrides: tuple[str, ...] = ()
+    name: str, steps: int, agents: int, seed: int, overrides: tuple[str, ...] = ()
 ) -> tuple[dict[str, np.ndarray], Scene]:
-    """Runs ``preset`` as one population of ``agents`` (seeds ``seed``…); its trajectory and scene."""
+    """Runs preset ``name`` as one population of ``agents`` (seeds ``seed``…); trajectory and scene."""
     cfg = compose_config(
-        [f"experiment={preset.name}", f"agents={agents}", f"steps={preset.steps}", f"seed={seed}"]
-        + list(preset.overrides)
-        + list(overrides)
+        [f"experiment={name}", f"agents={agents}", f"steps={steps}", f"seed={seed}", *overrides]
     )
     agent, env, device = build(cfg)
-    recorder = Recorder(agents, preset.steps, device, cfg.log.flush_every)
-    Simulation(agent, env).run(preset.steps, recorder, progress=False)
+    recorder = Recorder(agents, steps, device, cfg.log.flush_every)
+    Simulation(agent, env).run(steps, recorder, progress=False)
     recorder.flush()
     return recorder.trajectory(), Scene.of(env)
 

@@ -65,7 +65,7 @@ def test_head_stability_check_by_agent():
 
 def test_a_short_population_run_is_evaluated_for_every_preset():
     for name in ("light_stability", "predictability"):
-        t, scene = robustness.run_population(robustness.Preset(name, 120), 2, 7)
+        t, scene = robustness.run_population(name, 120, 2, 7)
         result = robustness.evaluate(name, t, scene).as_dict()
         assert result["agents"] == 2 and result["steps"] == 120
         assert all(0 <= c["passed"] <= 2 for c in result["checks"].values())
@@ -77,7 +77,8 @@ def test_report_verdicts(name):
     """docs/robustness.md's verdicts: the preset's population gives the same counts again."""
     report = json.loads((ROOT / "docs" / "robustness.json").read_text())
     meta, expected = report["meta"], report["results"][name]
-    t, scene = robustness.run_population(robustness.PRESETS[name], meta["agents"], meta["seed"])
+    steps = robustness.PRESETS[name]
+    t, scene = robustness.run_population(name, steps, meta["agents"], meta["seed"])
     result = robustness.evaluate(name, t, scene).as_dict()
     for key, check in expected["checks"].items():
         measured = result["checks"][key]
