@@ -61,8 +61,9 @@ def check_overrides(overrides: list[str], multirun: bool) -> None:
 
 def preflight(jobs: list[Job], args: argparse.Namespace) -> dict[Job, DictConfig]:
     """Composes and builds every job's config (every swept value too), before anything runs;
-    returns each job's config for an in-process run."""
-    from selfdev_torch.run import build
+    returns each job's config for an in-process run. Each config gets the app's own preflight
+    (:func:`selfdev_torch.run.check_config`: sizes, then one agent built)."""
+    from selfdev_torch.run import check_config
 
     check_overrides(args.override, args.multirun)
     configs: dict[Job, DictConfig] = {}
@@ -75,7 +76,7 @@ def preflight(jobs: list[Job], args: argparse.Namespace) -> dict[Job, DictConfig
             for k, point in enumerate(points):
                 cfg = compose_config(point)
                 configs[job] = configs.get(job, cfg) if k else cfg
-                build(cfg)
+                check_config(cfg)
         except ConfigError as error:
             raise ConfigError(f"{job.experiment} / {job.spec.label}: {error.key}", error.message) from None
         except HydraException as error:  # e.g. an override that does not parse
