@@ -23,6 +23,13 @@ def integer(key: str, value: Any, minimum: int | None = None) -> int:
     return value
 
 
+def boolean(key: str, value: Any) -> bool:
+    """``true`` or ``false`` (not 0 or 1, not a string)."""
+    if not isinstance(value, bool):
+        raise ConfigError(key, f"must be true or false, got {value!r}")
+    return value
+
+
 def number(
     key: str,
     value: Any,

@@ -18,7 +18,7 @@ import torch
 from selfdev_torch import checks
 from selfdev_torch.predictors.base import Predictor, mean_abs_error
 from selfdev_torch.rng import AgentRNG
-from selfdev_torch.types import State, Tensor
+from selfdev_torch.types import ConfigError, State, Tensor
 
 OptimizerFactory = Callable[..., torch.optim.Optimizer]
 
@@ -34,7 +34,7 @@ def per_candidate(state: Tensor, candidates: int) -> Tensor:
 
 
 class NeuralPredictor(Predictor):
-    """Base of the neural predictors: batched weights, one online update per step.
+    """Base of the neural predictors: batched weights, trained online on the stream of pairs.
 
     A subclass gives ``shapes()`` (name → per-agent shape of each weight), ``initial_state`` and
     ``cell(x (A, N, D_in), state) -> (y (A, N, D_out), state)``: one step of the network.
@@ -43,7 +43,9 @@ class NeuralPredictor(Predictor):
     current prediction. Recurrent networks backpropagate through the last ``bptt`` steps
     (truncated BPTT): the inputs and the states before them are kept, and the network is
     unrolled from the state ``bptt`` steps back. ``bptt = 1`` treats the previous state as an
-    input, the classic online Elman training the paper uses.
+    input, the classic online Elman training the paper uses. With every option below at its
+    default this is plain one-pass online training; ``conf/predictor/*.yaml`` turn them on
+    (README, "Neural predictors", gives the measurements behind the values there).
 
     Args:
         hidden: hidden units.
@@ -51,6 +53,18 @@ class NeuralPredictor(Predictor):
         optimizer: a ``torch.optim`` class or partial (Hydra ``_partial_: true``) taking the
             parameter list; overrides ``lr``.
         bptt: truncation window k of backpropagation through time, in steps.
+        standardise: the network sees inputs and targets standardised by their running mean
+            and standard deviation (per agent and feature, over all pairs seen), and its output
+            is mapped back. The motivation targets vary by ~0.01 around ~0.99: raw, their
+            differences between commands are below the noise of online SGD.
+        replay: the last ``replay`` pairs (with the recurrent state each was seen in) are kept;
+            0 keeps none.
+        replay_updates: extra optimizer steps per ``learn``, each on ``replay_batch`` pairs
+            drawn uniformly from the kept ones with the agent's own random stream.
+        replay_batch: pairs per extra step.
+        warmup: until this many pairs were learned, every prediction is the mean target seen
+            (0.5 before any), so all candidates tie and the actuation's random tie-breaking
+            explores, instead of following the slope of the random initial weights.
     """
 
     def __init__(
@@ -64,11 +78,23 @@ class NeuralPredictor(Predictor):
         lr: float = 0.1,
         optimizer: OptimizerFactory | None = None,
         bptt: int = 1,
+        standardise: bool = False,
+        replay: int = 0,
+        replay_updates: int = 0,
+        replay_batch: int = 32,
+        warmup: int = 0,
     ) -> None:
         super().__init__(agents, in_dim, out_dim, rng, device)
         self.hidden = checks.integer("hidden", hidden, 1)
         self.lr = checks.number("lr", lr, 0.0, open_low=True)
         self.bptt = checks.integer("bptt", bptt, 1)
+        self.standardise = checks.boolean("standardise", standardise)
+        self.replay = checks.integer("replay", replay, 0)
+        self.replay_updates = checks.integer("replay_updates", replay_updates, 0)
+        self.replay_batch = checks.integer("replay_batch", replay_batch, 1)
+        self.warmup = checks.integer("warmup", warmup, 0)
+        if self.replay_updates > 0 and self.replay == 0:
+            raise ConfigError("replay_updates", "must be 0 when replay is 0 (no pairs are kept)")
         bound = 1.0 / math.sqrt(self.hidden)  # torch's init for RNN, GRU and LSTM
         self.params = {
             name: rng.uniform(shape, -bound, bound).to(self.device).requires_grad_()
@@ -78,6 +104,13 @@ class NeuralPredictor(Predictor):
         self.optimizer = factory(list(self.params.values()))
         self._inputs: deque[Tensor] = deque(maxlen=self.bptt)
         self._states: deque[State] = deque(maxlen=self.bptt)
+        self.rng = rng.child("replay")  # drawn after the weights: their values do not change
+        self.seen = 0  # pairs learned, the same for every agent
+        self.stats = {
+            "x": RunningMoments(agents, in_dim, self.device),
+            "y": RunningMoments(agents, out_dim, self.device),
+        }
+        self.memory: dict[str, Tensor] = {}  # the replay window, filled on the first learn
 
     def shapes(self) -> dict[str, tuple[int, ...]]:
         raise NotImplementedError
@@ -85,9 +118,26 @@ class NeuralPredictor(Predictor):
     def cell(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         raise NotImplementedError
 
+    def forward(self, x: Tensor, state: State) -> tuple[Tensor, State]:
+        """``cell`` on standardised inputs; its output is in standardised target units."""
+        if self.standardise:
+            x = self.stats["x"].scale(x)
+        return self.cell(x, state)
+
     def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         with torch.no_grad():
-            return self.cell(x, state)
+            y, state = self.forward(x, state)
+            if self.seen < self.warmup:
+                return self._tied(y), state
+            return self._unscale(y), state
+
+    def _tied(self, y: Tensor) -> Tensor:
+        """The warm-up prediction: the mean target seen, the same for every input."""
+        mean = self.stats["y"].mean if self.seen > 0 else torch.full_like(self.stats["y"].mean, 0.5)
+        return mean[:, None].expand_as(y)
+
+    def _unscale(self, y: Tensor) -> Tensor:
+        return self.stats["y"].unscale(y) if self.standardise else y
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
         self._inputs.append(x[:, None].clone())  # a copy: the caller may reuse its buffer
@@ -95,13 +145,46 @@ class NeuralPredictor(Predictor):
         with torch.enable_grad():
             h = self._states[0]  # the state bptt - 1 steps before x (state itself when bptt = 1)
             for step in self._inputs:
-                y, h = self.cell(step, h)
-            y = y[:, 0]
-            loss = 0.5 * ((y - target) ** 2).mean(-1).sum()  # sum over agents: independent grads
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.optimizer.step()
-        return mean_abs_error(y.detach(), target), _detach(_squeeze(h))
+                y, h = self.forward(step, h)
+            with torch.no_grad():  # the prediction before this pair counts in the statistics
+                prediction = self._tied(y) if self.seen < self.warmup else self._unscale(y)
+            self.stats["x"].add(x)
+            self.stats["y"].add(target)
+            self._step(y, target[:, None])
+        self._remember(x, target, state)
+        for _ in range(self.replay_updates):
+            self._replay_step()
+        self.seen += 1
+        return mean_abs_error(prediction[:, 0], target), _detach(_squeeze(h))
+
+    def _step(self, y: Tensor, target: Tensor) -> None:
+        """One optimizer step on half the mean squared error of ``y (A, B, D_out)``."""
+        if self.standardise:
+            target = self.stats["y"].scale(target)
+        loss = 0.5 * ((y - target) ** 2).mean((1, 2)).sum()  # sum over agents: independent grads
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+
+    def _remember(self, x: Tensor, target: Tensor, state: State) -> None:
+        """Writes the pair and the state it was seen in into the replay ring."""
+        if self.replay == 0:
+            return
+        items = {"x": x, "y": target, **_flat(_detach(state))}
+        if not self.memory:
+            self.memory = {k: v.new_zeros(v.shape[0], self.replay, *v.shape[1:]) for k, v in items.items()}
+        slot = self.seen % self.replay
+        for key, value in items.items():
+            self.memory[key][:, slot] = value
+
+    def _replay_step(self) -> None:
+        kept = min(self.seen + 1, self.replay)
+        index = self.rng.bits((self.replay_batch,)) % kept  # (A, B), each agent its own draws
+        agent = torch.arange(self.agents, device=self.device)[:, None]
+        batch = {key: value[agent, index] for key, value in self.memory.items()}
+        with torch.enable_grad():
+            y, _ = self.forward(batch["x"], _unflat(batch))
+            self._step(y, batch["y"])
 
     def state_dict(self) -> dict:
         return {
@@ -109,6 +192,10 @@ class NeuralPredictor(Predictor):
             "optimizer": copy.deepcopy(self.optimizer.state_dict()),  # a snapshot, not live buffers
             "inputs": [x.clone() for x in self._inputs],
             "states": [_detach(s) for s in self._states],
+            "seen": self.seen,
+            "stats": {k: v.state_dict() for k, v in self.stats.items()},
+            "memory": {k: v.clone() for k, v in self.memory.items()},
+            "rng": self.rng.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -118,6 +205,46 @@ class NeuralPredictor(Predictor):
         self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
         self._inputs = deque((x.clone() for x in state.get("inputs", [])), maxlen=self.bptt)
         self._states = deque((_detach(s) for s in state.get("states", [])), maxlen=self.bptt)
+        self.seen = state.get("seen", 0)
+        for key, moments in state.get("stats", {}).items():
+            self.stats[key].load_state_dict(moments)
+        self.memory = {k: v.clone() for k, v in state.get("memory", {}).items()}
+        self.rng.load_state_dict(state.get("rng", {"counter": 0}))
+
+
+class RunningMoments:
+    """Running mean and variance of a stream ``(A, D)``, per agent and feature (Welford)."""
+
+    floor = 1e-4  # smallest standard deviation used: a constant feature is centred, not blown up
+
+    def __init__(self, agents: int, features: int, device: torch.device) -> None:
+        self.count = 0
+        self.mean = torch.zeros(agents, features, device=device)
+        self.m2 = torch.zeros(agents, features, device=device)
+
+    @property
+    def std(self) -> Tensor:
+        variance = self.m2 / max(self.count, 1)
+        return torch.sqrt(variance).clamp_min(self.floor)
+
+    def add(self, value: Tensor) -> None:
+        self.count += 1
+        delta = value.detach() - self.mean
+        self.mean = self.mean + delta / self.count
+        self.m2 = self.m2 + delta * (value.detach() - self.mean)
+
+    def scale(self, value: Tensor) -> Tensor:
+        """``(value − mean) / std`` for ``value (A, N, D)``."""
+        return (value - self.mean[:, None]) / self.std[:, None]
+
+    def unscale(self, value: Tensor) -> Tensor:
+        return value * self.std[:, None] + self.mean[:, None]
+
+    def state_dict(self) -> dict:
+        return {"count": self.count, "mean": self.mean.clone(), "m2": self.m2.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.count, self.mean, self.m2 = state["count"], state["mean"].clone(), state["m2"].clone()
 
 
 class MLP(NeuralPredictor):
@@ -162,3 +289,20 @@ def _squeeze(state: State) -> State:
     if isinstance(state, tuple):
         return tuple(s[:, 0] for s in state)
     return state[:, 0]
+
+
+def _flat(state: State) -> dict[str, Tensor]:
+    """A state as named tensors (none, ``h``, or ``h0, h1, ...`` for a tuple) for the replay ring."""
+    if state is None:
+        return {}
+    if isinstance(state, tuple):
+        return {f"h{i}": s for i, s in enumerate(state)}
+    return {"h": state}
+
+
+def _unflat(items: dict[str, Tensor]) -> State:
+    """The inverse of :func:`_flat` (other keys are ignored)."""
+    if "h" in items:
+        return items["h"]
+    parts = sorted((k for k in items if k.startswith("h") and k[1:].isdigit()), key=lambda k: int(k[1:]))
+    return tuple(items[k] for k in parts) if parts else None
