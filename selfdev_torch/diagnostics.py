@@ -127,9 +127,10 @@ def probe_run(cfg: DictConfig, steps: int, every: int, probe_cfg: DictConfig | N
     tees = None
     if probe_cfg is not None:
         rng = AgentRNG.for_population(cfg.seed, agent.agents, agent.device)
+        factories = [_predictor_factory(probe_cfg, name) for name in Devices._fields]
         made = (
-            _build(_predictor_factory(probe_cfg, name), name, agent.agents, dim, rng.child(f"predictor_{name}"))
-            for name, dim in zip(Devices._fields, (DIM_M, DIM_S, DIM_MOTIV), strict=True)
+            _build(factory, name, agent.agents, dim, rng.child(f"predictor_{name}"))
+            for name, factory, dim in zip(Devices._fields, factories, (DIM_M, DIM_S, DIM_MOTIV), strict=True)
         )
         tees = Devices(*(Tee(d, p) for d, p in zip(agent.predictors, made, strict=True)))
         agent.predictors = tees
@@ -160,13 +161,18 @@ def _record(rows: dict[str, list]) -> Record:
     record = Record(np.asarray(rows["steps"]), commands, stack["true"], stack["driver"], stack.get("probe"))
     for name in ("driver", "probe"):
         if name in stack:
-            record.regret[name] = regret(torch.from_numpy(stack[name]), torch.from_numpy(stack["true"])).numpy()
+            predicted, true = torch.from_numpy(stack[name]), torch.from_numpy(stack["true"])
+            record.regret[name] = regret(predicted, true).numpy()
     return record
 
 
 def _repeat(state: dict, n: int) -> dict:
     """Each per-agent tensor of a state dict repeated ``n`` times along the agent dimension."""
-    return {k: v.repeat_interleave(n, 0) if torch.is_tensor(v) and v.dim() > 0 else v for k, v in state.items()}
+    return {k: v.repeat_interleave(n, 0) if _per_agent(v) else v for k, v in state.items()}
+
+
+def _per_agent(value) -> bool:
+    return torch.is_tensor(value) and value.dim() > 0
 
 
 def _first(state: State) -> State:
