@@ -562,6 +562,15 @@ CASES = {
     "ensemble-lstm-bptt2": (Ensemble, {"member": partial(LSTM, hidden=4, bptt=2), "members": 2}),
     "ensemble-prototype": (Ensemble, {"member": partial(Prototype, capacity=20), "members": 3}),
 }
+TRAINING = {"standardise": True, "replay": 6, "replay_updates": 2, "replay_batch": 4, "warmup": 3}
+CASES.update(  # the online-training options: replay ring, moments, warm-up and replay stream too
+    {
+        "mlp-trained": (MLP, {"hidden": 8, "optimizer": ADAM, **TRAINING}),
+        "elman-trained": (Elman, {"hidden": 5, "optimizer": ADAM, **TRAINING}),
+        "gru-trained-bptt2": (GRU, {"hidden": 5, "optimizer": ADAM, "bptt": 2, **TRAINING}),
+        "lstm-trained": (LSTM, {"hidden": 5, "optimizer": ADAM, **TRAINING}),
+    }
+)
 
 
 @pytest.mark.parametrize("device", list(OUT_DIMS))

@@ -110,7 +110,7 @@ class NeuralPredictor(Predictor):
             "x": RunningMoments(agents, in_dim, self.device),
             "y": RunningMoments(agents, out_dim, self.device),
         }
-        self.memory: dict[str, Tensor] = {}  # the replay window, filled on the first learn
+        self.memory = torch.zeros(0)  # the replay ring (A, replay, features), made on the first learn
 
     def shapes(self) -> dict[str, tuple[int, ...]]:
         raise NotImplementedError
@@ -152,8 +152,8 @@ class NeuralPredictor(Predictor):
             self.stats["y"].add(target)
             self._step(y, target[:, None])
         self._remember(x, target, state)
-        for _ in range(self.replay_updates):
-            self._replay_step()
+        if self.replay_updates > 0:
+            self._replay()
         self.seen += 1
         return mean_abs_error(prediction[:, 0], target), _detach(_squeeze(h))
 
@@ -167,24 +167,26 @@ class NeuralPredictor(Predictor):
         self.optimizer.step()
 
     def _remember(self, x: Tensor, target: Tensor, state: State) -> None:
-        """Writes the pair and the state it was seen in into the replay ring."""
+        """Writes the pair and the state it was seen in into the replay ring ``(A, replay, F)``."""
         if self.replay == 0:
             return
-        items = {"x": x, "y": target, **_flat(_detach(state))}
-        if not self.memory:
-            self.memory = {k: v.new_zeros(v.shape[0], self.replay, *v.shape[1:]) for k, v in items.items()}
-        slot = self.seen % self.replay
-        for key, value in items.items():
-            self.memory[key][:, slot] = value
+        row = torch.cat([x, target, *_parts(_detach(state))], dim=-1)
+        if self.memory.numel() == 0:
+            self.memory = row.new_zeros(row.shape[0], self.replay, row.shape[1])
+        self.memory[:, self.seen % self.replay] = row
 
-    def _replay_step(self) -> None:
+    def _replay(self) -> None:
+        """``replay_updates`` optimizer steps on pairs drawn from the ring (one draw for all)."""
         kept = min(self.seen + 1, self.replay)
-        index = self.rng.bits((self.replay_batch,)) % kept  # (A, B), each agent its own draws
+        draws = self.rng.bits((self.replay_updates, self.replay_batch)) % kept  # (A, U, B)
         agent = torch.arange(self.agents, device=self.device)[:, None]
-        batch = {key: value[agent, index] for key, value in self.memory.items()}
-        with torch.enable_grad():
-            y, _ = self.forward(batch["x"], _unflat(batch))
-            self._step(y, batch["y"])
+        for index in draws.unbind(1):
+            batch = self.memory[agent, index]  # (A, B, F)
+            x, target = batch[..., : self.in_dim], batch[..., self.in_dim : self.in_dim + self.out_dim]
+            state = _from_parts(batch[..., self.in_dim + self.out_dim :], self.initial_state(1))
+            with torch.enable_grad():
+                y, _ = self.forward(x, state)
+                self._step(y, target)
 
     def state_dict(self) -> dict:
         return {
@@ -194,8 +196,8 @@ class NeuralPredictor(Predictor):
             "states": [_detach(s) for s in self._states],
             "seen": self.seen,
             "stats": {k: v.state_dict() for k, v in self.stats.items()},
-            "memory": {k: v.clone() for k, v in self.memory.items()},
-            "rng": self.rng.state_dict(),
+            "memory": self.memory.clone(),
+            "rng": {**self.rng.state_dict(), "key": self.rng._key.clone()},  # the stream itself too
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -208,8 +210,11 @@ class NeuralPredictor(Predictor):
         self.seen = state.get("seen", 0)
         for key, moments in state.get("stats", {}).items():
             self.stats[key].load_state_dict(moments)
-        self.memory = {k: v.clone() for k, v in state.get("memory", {}).items()}
-        self.rng.load_state_dict(state.get("rng", {"counter": 0}))
+        self.memory = state.get("memory", torch.zeros(0)).clone()
+        stream = state.get("rng", {"counter": 0})
+        self.rng.load_state_dict(stream)
+        if "key" in stream:
+            self.rng._key = stream["key"].clone()
 
 
 class RunningMoments:
@@ -221,17 +226,19 @@ class RunningMoments:
         self.count = 0
         self.mean = torch.zeros(agents, features, device=device)
         self.m2 = torch.zeros(agents, features, device=device)
-
-    @property
-    def std(self) -> Tensor:
-        variance = self.m2 / max(self.count, 1)
-        return torch.sqrt(variance).clamp_min(self.floor)
+        self.std = torch.ones(agents, features, device=device)
 
     def add(self, value: Tensor) -> None:
         self.count += 1
         delta = value.detach() - self.mean
         self.mean = self.mean + delta / self.count
         self.m2 = self.m2 + delta * (value.detach() - self.mean)
+        self._update_std()
+
+    def _update_std(self) -> None:
+        """The population standard deviation (1 before any value), kept for every use."""
+        if self.count > 0:
+            self.std = torch.sqrt(self.m2 / self.count).clamp_min(self.floor)
 
     def scale(self, value: Tensor) -> Tensor:
         """``(value − mean) / std`` for ``value (A, N, D)``."""
@@ -245,6 +252,7 @@ class RunningMoments:
 
     def load_state_dict(self, state: dict) -> None:
         self.count, self.mean, self.m2 = state["count"], state["mean"].clone(), state["m2"].clone()
+        self._update_std()
 
 
 class MLP(NeuralPredictor):
@@ -291,18 +299,17 @@ def _squeeze(state: State) -> State:
     return state[:, 0]
 
 
-def _flat(state: State) -> dict[str, Tensor]:
-    """A state as named tensors (none, ``h``, or ``h0, h1, ...`` for a tuple) for the replay ring."""
+def _parts(state: State) -> list[Tensor]:
+    """A state as a list of ``(A, H)`` tensors: none, one, or the tuple's."""
     if state is None:
-        return {}
-    if isinstance(state, tuple):
-        return {f"h{i}": s for i, s in enumerate(state)}
-    return {"h": state}
+        return []
+    return list(state) if isinstance(state, tuple) else [state]
 
 
-def _unflat(items: dict[str, Tensor]) -> State:
-    """The inverse of :func:`_flat` (other keys are ignored)."""
-    if "h" in items:
-        return items["h"]
-    parts = sorted((k for k in items if k.startswith("h") and k[1:].isdigit()), key=lambda k: int(k[1:]))
-    return tuple(items[k] for k in parts) if parts else None
+def _from_parts(flat: Tensor, like: State) -> State:
+    """The inverse of :func:`_parts` on ``flat (A, B, n·H)``, shaped as the state ``like``."""
+    if like is None:
+        return None
+    if isinstance(like, tuple):
+        return tuple(flat.chunk(len(like), -1))
+    return flat

@@ -1,0 +1,167 @@
+"""The neural base's online-training options: standardisation, replay, warm-up; and the diagnostics.
+
+Independence of agents and state-dict round trips with these options on are in
+test_predictors_more.py (the ``*-trained`` cases).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from predictor_helpers import run_learn
+from torch.testing import assert_close
+
+from selfdev_torch.config import compose_config
+from selfdev_torch.diagnostics import predicted_rewards, probe_run, regret, true_rewards
+from selfdev_torch.predictors import MLP, Elman
+from selfdev_torch.rng import AgentRNG
+from selfdev_torch.run import Simulation, build
+from selfdev_torch.types import ConfigError
+
+IN_DIM = 6
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def make(cls, out_dim: int, agents: int = 2, seed: int = 0, **kwargs):
+    rng = AgentRNG.for_population(seed, agents).child("predictor_motiv")
+    return cls(agents, IN_DIM, out_dim, rng, torch.device("cpu"), **kwargs)
+
+
+def stream(steps: int, agents: int, out_dim: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(steps, agents, IN_DIM, generator=g), torch.rand(steps, agents, out_dim, generator=g)
+
+
+def test_standardise_moments_are_the_stream_mean_and_std():
+    net = make(MLP, 3, hidden=4, standardise=True)
+    xs, ys = stream(9, 2, 3)
+    ys = 0.99 + 0.01 * ys  # a motivation-like target: tiny spread near 1
+    run_learn(net, xs, ys)
+    for key, values in (("x", xs), ("y", ys)):
+        moments = net.stats[key]
+        assert moments.count == 9
+        assert_close(moments.mean, values.mean(0), atol=1e-6, rtol=0)
+        assert_close(moments.std, values.std(0, unbiased=False), atol=1e-6, rtol=1e-4)
+
+
+def test_standardised_prediction_is_the_network_on_scaled_inputs_mapped_back():
+    net = make(Elman, 2, hidden=4, standardise=True)
+    xs, ys = stream(5, 2, 2)
+    _, state = run_learn(net, xs, ys)
+    query = torch.rand(2, 3, IN_DIM)
+    x_mean, x_std = net.stats["x"].mean[:, None], net.stats["x"].std[:, None]
+    y_mean, y_std = net.stats["y"].mean[:, None], net.stats["y"].std[:, None]
+    raw, _ = net.cell((query - x_mean) / x_std, state)
+    assert_close(net.predict(query, state)[0], raw.detach() * y_std + y_mean)
+
+
+def test_constant_feature_is_centred_not_blown_up():
+    net = make(MLP, 1, hidden=4, standardise=True)
+    xs, ys = stream(4, 2, 1)
+    xs[..., 0] = 0.25
+    run_learn(net, xs, ys)
+    assert torch.equal(net.stats["x"].std[:, 0], torch.full((2,), net.stats["x"].floor))
+    assert torch.equal(net.stats["x"].scale(xs[-1][:, None])[..., 0], torch.zeros(2, 1))
+
+
+def test_warmup_ties_every_candidate_at_the_mean_target():
+    net = make(Elman, 2, hidden=4, warmup=3, standardise=True)
+    query = torch.rand(2, 5, IN_DIM)
+    assert torch.equal(net.predict(query, net.initial_state(2))[0], torch.full((2, 5, 2), 0.5))
+    xs, ys = stream(4, 2, 2)
+    errors, state = run_learn(net, xs[:3], ys[:3])
+    assert_close(errors[0], (ys[0] - 0.5).abs().mean(-1))  # the error of the tied prediction
+    assert_close(errors[2], (ys[2] - ys[:2].mean(0)).abs().mean(-1))
+    before, _ = net.predict(query, state)  # 3 pairs learned: warm-up over
+    assert not torch.equal(before[:, 0], before[:, 1])
+
+
+def test_replay_of_one_kept_pair_equals_repeated_steps_on_it():
+    """A ring of one pair: each extra step replays the pair just learned, as a repeat would."""
+    x, y = stream(1, 2, 3)
+    replayed = make(MLP, 3, hidden=4, lr=0.2, replay=1, replay_updates=2, replay_batch=4)
+    repeated = make(MLP, 3, hidden=4, lr=0.2)
+    replayed.learn(x[0], y[0], None)
+    for _ in range(3):
+        repeated.learn(x[0], y[0], None)
+    for name, value in repeated.params.items():
+        assert_close(replayed.params[name], value, atol=1e-6, rtol=1e-5)
+
+
+def test_replay_draws_from_the_kept_window_only():
+    net = make(Elman, 2, hidden=3, replay=4, replay_updates=1, replay_batch=8)
+    xs, ys = stream(6, 2, 2)
+    run_learn(net, xs, ys)
+    assert net.memory.shape == (2, 4, IN_DIM + 2 + 3)  # x, target, the hidden state seen with x
+    kept = {tuple(row.tolist()) for row in net.memory[0, :, :IN_DIM]}
+    assert kept == {tuple(x.tolist()) for x in xs[2:, 0]}  # the last 4 pairs
+
+
+@pytest.mark.parametrize(
+    "kwargs, key",
+    [
+        ({"replay_updates": 2}, "replay_updates"),
+        ({"standardise": 1}, "standardise"),
+        ({"warmup": -1}, "warmup"),
+    ],
+)
+def test_bad_training_options_name_their_key(kwargs, key):
+    with pytest.raises(ConfigError) as error:
+        make(Elman, 2, **kwargs)
+    assert error.value.key == key
+
+
+# --------------------------------------------------------------------------------------------
+# diagnostics
+# --------------------------------------------------------------------------------------------
+
+
+def test_regret_by_hand():
+    predicted = torch.tensor([[0.1, 0.3, 0.2], [5.0, 1.0, 0.0]])
+    true = torch.tensor([[0.5, 0.4, 0.9], [0.2, 0.7, 0.1]])
+    assert_close(regret(predicted, true), torch.tensor([0.5, 0.5]))
+    assert torch.equal(regret(true, true), torch.zeros(2))
+
+
+def test_true_reward_of_the_chosen_command_is_the_reward_that_followed():
+    """The copy's outcome for the command the agent then takes is what really happens."""
+    cfg = compose_config(["experiment=light_stability", "agents=3", "seed=40", "steps=30"])
+    agent, env, _ = build(cfg)
+    simulation = Simulation(agent, env, cfg.seed)
+    for _ in range(12):
+        simulation.step()
+    commands = agent.actuation.generator.generate(agent.agents, agent.rng)
+    true = true_rewards(agent, env, commands)
+    anticipated = predicted_rewards(agent, agent.predictors, agent.states, commands)
+    motiv = agent.motiv.clone()
+    row = simulation.step()
+    taken = (torch.stack([row["m_dpan"], row["m_dtilt"]], -1) - agent.low[:2]) / agent.span[:2]
+    index = (commands - taken[:, None]).abs().sum(-1).argmin(-1)
+    agents = torch.arange(3)
+    assert_close(row["reward"], anticipated[agents, index])  # the agent's own anticipation
+    assert_close(true[agents, index], agent.motivation.reward(simulation.motiv, motiv))
+
+
+def test_probe_with_the_drivers_config_is_the_driver():
+    cfg = compose_config(["experiment=light_stability", "predictor=elman", "agents=2", "seed=41"])
+    record = probe_run(cfg, steps=40, every=10, probe_cfg=cfg)
+    assert record.true.shape == record.driver.shape == record.probe.shape == (4, 2, 49)
+    assert np.array_equal(record.driver, record.probe)
+    assert np.array_equal(record.regret["driver"], record.regret["probe"])
+    assert (record.regret["driver"] >= 0).all()
+
+
+def test_during_warmup_every_candidate_ties():
+    cfg = compose_config(["experiment=light_stability", "predictor=elman", "agents=2", "seed=42"])
+    record = probe_run(cfg, steps=20, every=10, probe_cfg=None)
+    assert cfg.predictor.warmup > 20
+    assert np.ptp(record.driver, axis=-1).max() == 0.0
+    assert np.ptp(record.true, axis=-1).min() > 0.0
