@@ -23,13 +23,6 @@ def integer(key: str, value: Any, minimum: int | None = None) -> int:
     return value
 
 
-def boolean(key: str, value: Any) -> bool:
-    """``true`` or ``false`` (not 0 or 1, not a string)."""
-    if not isinstance(value, bool):
-        raise ConfigError(key, f"must be true or false, got {value!r}")
-    return value
-
-
 def number(
     key: str,
     value: Any,
@@ -72,3 +65,10 @@ def choice(key: str, value: Any, allowed: Sequence[str]) -> str:
     if value not in allowed:
         raise ConfigError(key, f"must be one of {', '.join(allowed)}; got {value!r}")
     return str(value)
+
+
+def boolean(key: str, value: Any) -> bool:
+    """``true`` or ``false`` (not 0/1, not a string)."""
+    if not isinstance(value, bool):
+        raise ConfigError(key, f"must be true or false, got {value!r}")
+    return value

@@ -2,7 +2,7 @@
 
 Every weight is one tensor with a leading agent dimension, and each agent's loss only reaches
 its own slice, so elementwise optimizers (SGD, Adam, RMSprop, ...) keep agents independent
-(DESIGN.md §3); optimizers that couple parameters through a global norm would not.
+(docs/architecture.md); optimizers that couple parameters through a global norm would not.
 """
 
 from __future__ import annotations
@@ -16,21 +16,19 @@ from functools import partial
 import torch
 
 from selfdev_torch import checks
-from selfdev_torch.predictors.base import Predictor, mean_abs_error
+from selfdev_torch.predictors.base import Predictor, detach_state, mean_abs_error, squeeze_state
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import ConfigError, State, Tensor
 
 OptimizerFactory = Callable[..., torch.optim.Optimizer]
+# The paper's training: one step per pair on raw values (with optimizer=SGD at lr). Tests that
+# compare with torch.nn and autograd use it; the README gives it as overrides.
+PLAIN = {"standardise": False, "replay": 0, "replay_updates": 0, "warmup": 0}
 
 
 def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     """Per-agent affine map: ``x (A, N, D_in)``, ``weight (A, D_out, D_in)``, ``bias (A, D_out)``."""
     return torch.baddbmm(bias[:, None], x, weight.transpose(1, 2))
-
-
-def per_candidate(state: Tensor, candidates: int) -> Tensor:
-    """A per-agent state ``(A, H)`` broadcast to ``(A, N, H)``; a per-candidate one as it is."""
-    return state[:, None].expand(-1, candidates, -1) if state.dim() == 2 else state
 
 
 class NeuralPredictor(Predictor):
@@ -43,15 +41,16 @@ class NeuralPredictor(Predictor):
     current prediction. Recurrent networks backpropagate through the last ``bptt`` steps
     (truncated BPTT): the inputs and the states before them are kept, and the network is
     unrolled from the state ``bptt`` steps back. ``bptt = 1`` treats the previous state as an
-    input, the classic online Elman training the paper uses. With every option below at its
-    default this is plain one-pass online training; ``conf/predictor/*.yaml`` turn them on
-    (README, "Neural predictors", gives the measurements behind the values there).
+    input, the classic online Elman training the paper uses. On top of it, by default: Adam,
+    standardisation, a replay window with extra updates and a warm-up (the README's "Neural
+    predictors" gives the measurements behind each default). ``PLAIN`` switches them off:
+    the paper's one SGD step per pair on raw values.
 
     Args:
         hidden: hidden units.
-        lr: learning rate of the default SGD optimizer.
+        lr: learning rate of the default optimizer, Adam.
         optimizer: a ``torch.optim`` class or partial (Hydra ``_partial_: true``) taking the
-            parameter list; overrides ``lr``.
+            parameter list; overrides ``lr``. ``None``: Adam at ``lr``.
         bptt: truncation window k of backpropagation through time, in steps.
         standardise: the network sees inputs and targets standardised by their running mean
             and standard deviation (per agent and feature, over all pairs seen), and its output
@@ -75,14 +74,14 @@ class NeuralPredictor(Predictor):
         rng: AgentRNG,
         device: torch.device,
         hidden: int = 12,
-        lr: float = 0.1,
+        lr: float = 0.01,
         optimizer: OptimizerFactory | None = None,
         bptt: int = 1,
-        standardise: bool = False,
-        replay: int = 0,
-        replay_updates: int = 0,
-        replay_batch: int = 32,
-        warmup: int = 0,
+        standardise: bool = True,
+        replay: int = 500,
+        replay_updates: int = 8,
+        replay_batch: int = 64,
+        warmup: int = 300,
     ) -> None:
         super().__init__(agents, in_dim, out_dim, rng, device)
         self.hidden = checks.integer("hidden", hidden, 1)
@@ -100,7 +99,7 @@ class NeuralPredictor(Predictor):
             name: rng.uniform(shape, -bound, bound).to(self.device).requires_grad_()
             for name, shape in self.shapes().items()
         }
-        factory = optimizer if optimizer is not None else partial(torch.optim.SGD, lr=self.lr)
+        factory = optimizer if optimizer is not None else partial(torch.optim.Adam, lr=self.lr)
         self.optimizer = factory(list(self.params.values()))
         self._inputs: deque[Tensor] = deque(maxlen=self.bptt)
         self._states: deque[State] = deque(maxlen=self.bptt)
@@ -141,7 +140,7 @@ class NeuralPredictor(Predictor):
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
         self._inputs.append(x[:, None].clone())  # a copy: the caller may reuse its buffer
-        self._states.append(_detach(state))
+        self._states.append(detach_state(state))
         with torch.enable_grad():
             h = self._states[0]  # the state bptt - 1 steps before x (state itself when bptt = 1)
             for step in self._inputs:
@@ -155,7 +154,7 @@ class NeuralPredictor(Predictor):
         if self.replay_updates > 0:
             self._replay()
         self.seen += 1
-        return mean_abs_error(prediction[:, 0], target), _detach(_squeeze(h))
+        return mean_abs_error(prediction[:, 0], target), detach_state(squeeze_state(h))
 
     def _step(self, y: Tensor, target: Tensor) -> None:
         """One optimizer step on half the mean squared error of ``y (A, B, D_out)``."""
@@ -170,7 +169,7 @@ class NeuralPredictor(Predictor):
         """Writes the pair and the state it was seen in into the replay ring ``(A, replay, F)``."""
         if self.replay == 0:
             return
-        row = torch.cat([x, target, *_parts(_detach(state))], dim=-1)
+        row = torch.cat([x, target, *_parts(detach_state(state))], dim=-1)
         if self.memory.numel() == 0:
             self.memory = row.new_zeros(row.shape[0], self.replay, row.shape[1])
         self.memory[:, self.seen % self.replay] = row
@@ -193,7 +192,7 @@ class NeuralPredictor(Predictor):
             "params": {k: v.detach().clone() for k, v in self.params.items()},
             "optimizer": copy.deepcopy(self.optimizer.state_dict()),  # a snapshot, not live buffers
             "inputs": [x.clone() for x in self._inputs],
-            "states": [_detach(s) for s in self._states],
+            "states": [detach_state(s) for s in self._states],
             "seen": self.seen,
             "stats": {k: v.state_dict() for k, v in self.stats.items()},
             "memory": self.memory.clone(),
@@ -206,7 +205,7 @@ class NeuralPredictor(Predictor):
                 self.params[name].copy_(value)
         self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
         self._inputs = deque((x.clone() for x in state.get("inputs", [])), maxlen=self.bptt)
-        self._states = deque((_detach(s) for s in state.get("states", [])), maxlen=self.bptt)
+        self._states = deque((detach_state(s) for s in state.get("states", [])), maxlen=self.bptt)
         self.seen = state.get("seen", 0)
         for key, moments in state.get("stats", {}).items():
             self.stats[key].load_state_dict(moments)
@@ -280,23 +279,6 @@ class MLP(NeuralPredictor):
         for i in range(self.layers):
             x = torch.tanh(linear(x, p[f"weight_{i}"], p[f"bias_{i}"]))
         return linear(x, p["weight_out"], p["bias_out"]), None
-
-
-def _detach(state: State) -> State:
-    if state is None:
-        return None
-    if isinstance(state, tuple):
-        return tuple(s.detach() for s in state)
-    return state.detach()
-
-
-def _squeeze(state: State) -> State:
-    """The state of the single candidate ``(A, 1, H)`` as a per-agent state ``(A, H)``."""
-    if state is None:
-        return None
-    if isinstance(state, tuple):
-        return tuple(s[:, 0] for s in state)
-    return state[:, 0]
 
 
 def _parts(state: State) -> list[Tensor]:
