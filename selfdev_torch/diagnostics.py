@@ -25,13 +25,12 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from selfdev_torch.actuation import Devices
-from selfdev_torch.agent import Agent, _build
+from selfdev_torch.agent import Agent, build_devices
 from selfdev_torch.envs.base import Environment
-from selfdev_torch.predictors.base import Predictor, mean_abs_error
+from selfdev_torch.predictors.base import DEVICES, Devices, Predictor, mean_abs_error, squeeze_state
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.run import Simulation, _predictor_factory, build
-from selfdev_torch.types import DIM_M, DIM_MOTIV, DIM_S, ConfigError, State, Tensor
+from selfdev_torch.types import DIM_M, ConfigError, State, Tensor
 
 
 def regret(predicted: Tensor, true: Tensor) -> Tensor:
@@ -54,8 +53,8 @@ def true_rewards(agent: Agent, env: Environment, commands: Tensor) -> Tensor:
     motivation = copy.deepcopy(agent.motivation)
     motivation.load_state_dict(_repeat(agent.motivation.state_dict(), n))
     flat = commands.reshape(agents * n, DIM_M)
-    sensory, _ = world.step(agent.low[:DIM_M] + flat * agent.span[:DIM_M])
-    s_next = agent.normalise_sensory(sensory)
+    sensory, _ = world.step(agent.normalisation.motor_units(flat))
+    s_next = agent.normalisation.sensory(sensory)
     sm = torch.cat([flat, agent.s.repeat_interleave(n, 0)], dim=-1)
     s_hat, _ = agent.predictors.s.predict(sm.reshape(agents, n, -1), agent.states.s)
     error = mean_abs_error(s_hat.clamp(0.0, 1.0), s_next.reshape(agents, n, -1)).reshape(-1)
@@ -72,7 +71,7 @@ def predicted_rewards(agent: Agent, devices: Devices, states: Devices, commands:
     """
     if agent.sm_previous is not None:
         _, advanced = devices.m.predict(agent.sm_previous[:, None], states.m)
-        states = states._replace(m=_first(advanced))
+        states = states._replace(m=squeeze_state(advanced))
     with torch.no_grad():
         return agent.actuation.anticipate(
             commands, agent.s, agent.motiv, devices, states, agent.motivation.reward
@@ -127,11 +126,7 @@ def probe_run(cfg: DictConfig, steps: int, every: int, probe_cfg: DictConfig | N
     tees = None
     if probe_cfg is not None:
         rng = AgentRNG.for_population(cfg.seed, agent.agents, agent.device)
-        factories = [_predictor_factory(probe_cfg, name) for name in Devices._fields]
-        made = (
-            _build(factory, name, agent.agents, dim, rng.child(f"predictor_{name}"))
-            for name, factory, dim in zip(Devices._fields, factories, (DIM_M, DIM_S, DIM_MOTIV), strict=True)
-        )
+        made = build_devices(Devices(*(_predictor_factory(probe_cfg, name) for name in DEVICES)), rng)
         tees = Devices(*(Tee(d, p) for d, p in zip(agent.predictors, made, strict=True)))
         agent.predictors = tees
     simulation = Simulation(agent, env, cfg.seed)
@@ -173,11 +168,3 @@ def _repeat(state: dict, n: int) -> dict:
 
 def _per_agent(value) -> bool:
     return torch.is_tensor(value) and value.dim() > 0
-
-
-def _first(state: State) -> State:
-    if state is None:
-        return None
-    if isinstance(state, tuple):
-        return tuple(_first(s) for s in state)
-    return state[:, 0]

@@ -6,6 +6,8 @@ test_predictors_more.py (the ``*-trained`` cases).
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
 import torch
@@ -15,6 +17,7 @@ from torch.testing import assert_close
 from selfdev_torch.config import compose_config
 from selfdev_torch.diagnostics import predicted_rewards, probe_run, regret, true_rewards
 from selfdev_torch.predictors import MLP, Elman
+from selfdev_torch.predictors.neural import PLAIN
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.run import Simulation, build
 from selfdev_torch.types import ConfigError
@@ -53,7 +56,7 @@ def test_standardise_moments_are_the_stream_mean_and_std():
 
 
 def test_standardised_prediction_is_the_network_on_scaled_inputs_mapped_back():
-    net = make(Elman, 2, hidden=4, standardise=True)
+    net = make(Elman, 2, hidden=4, standardise=True, warmup=0)
     xs, ys = stream(5, 2, 2)
     _, state = run_learn(net, xs, ys)
     query = torch.rand(2, 3, IN_DIM)
@@ -87,8 +90,9 @@ def test_warmup_ties_every_candidate_at_the_mean_target():
 def test_replay_of_one_kept_pair_equals_repeated_steps_on_it():
     """A ring of one pair: each extra step replays the pair just learned, as a repeat would."""
     x, y = stream(1, 2, 3)
-    replayed = make(MLP, 3, hidden=4, lr=0.2, replay=1, replay_updates=2, replay_batch=4)
-    repeated = make(MLP, 3, hidden=4, lr=0.2)
+    sgd = {**PLAIN, "optimizer": partial(torch.optim.SGD, lr=0.2)}
+    replayed = make(MLP, 3, hidden=4, **{**sgd, "replay": 1, "replay_updates": 2, "replay_batch": 4})
+    repeated = make(MLP, 3, hidden=4, **sgd)
     replayed.learn(x[0], y[0], None)
     for _ in range(3):
         repeated.learn(x[0], y[0], None)
@@ -108,7 +112,7 @@ def test_replay_draws_from_the_kept_window_only():
 @pytest.mark.parametrize(
     "kwargs, key",
     [
-        ({"replay_updates": 2}, "replay_updates"),
+        ({"replay": 0, "replay_updates": 2}, "replay_updates"),
         ({"standardise": 1}, "standardise"),
         ({"warmup": -1}, "warmup"),
     ],
@@ -143,7 +147,7 @@ def test_true_reward_of_the_chosen_command_is_the_reward_that_followed():
     anticipated = predicted_rewards(agent, agent.predictors, agent.states, commands)
     motiv = agent.motiv.clone()
     row = simulation.step()
-    taken = (torch.stack([row["m_dpan"], row["m_dtilt"]], -1) - agent.low[:2]) / agent.span[:2]
+    taken = agent.normalisation.motor(torch.stack([row["m_dpan"], row["m_dtilt"]], -1))
     index = (commands - taken[:, None]).abs().sum(-1).argmin(-1)
     agents = torch.arange(3)
     assert_close(row["reward"], anticipated[agents, index])  # the agent's own anticipation
