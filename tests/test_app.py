@@ -157,12 +157,16 @@ def test_same_seed_same_trajectory(predictor, tmp_path, make_cfg):
         assert np.array_equal(first[key], second[key]), key
 
 
-@pytest.mark.parametrize("override", ["predictor=prototype", "predictor=elman", "actuation=random"])
+# the Elman with its replay and warm-up on, lighter than the defaults to keep the test short
+ELMAN = "predictor=elman predictor.replay_updates=2 predictor.replay_batch=8 predictor.warmup=50"
+
+
+@pytest.mark.parametrize("override", ["predictor=prototype", ELMAN, "actuation=random"])
 def test_population_equals_agents_alone(override, tmp_path, make_cfg):
-    seed, steps = 7, 200
-    population = run_to(tmp_path / "all", make_cfg(override, f"seed={seed}", steps=steps, agents=3))
+    seed, steps, overrides = 7, 200, override.split()
+    population = run_to(tmp_path / "all", make_cfg(*overrides, f"seed={seed}", steps=steps, agents=3))
     for i in range(3):
-        alone = run_to(tmp_path / f"{i}", make_cfg(override, f"seed={seed + i}", steps=steps, agents=1))
+        alone = run_to(tmp_path / f"{i}", make_cfg(*overrides, f"seed={seed + i}", steps=steps, agents=1))
         for key in TRAJECTORY_KEYS:
             np.testing.assert_allclose(population[key][i], alone[key][0], rtol=0, atol=1e-5, err_msg=key)
 
@@ -245,7 +249,13 @@ def test_bad_input_is_one_line_and_no_files(case, bad_runs):
 
 def test_nan_stops_the_run(tmp_path):
     folder = tmp_path / "run"
-    args = ["predictor=elman", "predictor.lr=1e30", "steps=20", f"hydra.run.dir={folder}"]
+    args = [
+        "predictor=elman",
+        "predictor.lr=1e30",
+        "predictor.warmup=0",
+        "steps=20",
+        f"hydra.run.dir={folder}",
+    ]
     result = app(args, tmp_path)
     assert result.returncode == 3, result.stderr
     assert "Traceback" not in result.stderr

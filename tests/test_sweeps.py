@@ -85,7 +85,8 @@ def test_multirun_writes_complete_run_folders(launcher, tmp_path):
 def test_failed_job_lets_the_others_run(tmp_path):
     """A NaN in one job (run by joblib, in another process): one line, exit status 3."""
     sweep = tmp_path / "sweep"
-    args = ["-m", "predictor=elman", "predictor.lr=1e30,1e-3", f"steps={STEPS}", "hydra/launcher=joblib"]
+    args = ["-m", "predictor=elman", "predictor.lr=1e30,1e-3", "predictor.warmup=0", f"steps={STEPS}"]
+    args.append("hydra/launcher=joblib")
     result = app([*args, f"hydra.sweep.dir={sweep}"], tmp_path)
     assert result.returncode == 3, result.stderr
     lines = result.stderr.splitlines()
