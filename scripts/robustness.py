@@ -13,12 +13,11 @@ overrides also run every preset under the given overrides, shown as "before" bes
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 from pathlib import Path
 
-from selfdev_torch import robustness, robustness_report
+from selfdev_torch import landscape, robustness, robustness_report
 from selfdev_torch.outputs import save_json
 
 EXPLAIN_PRESET, EXPLAIN_STEPS = "predictability", 400
@@ -28,7 +27,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", type=int, default=32, help="agents per population (default 32)")
     parser.add_argument("--seed", type=int, default=1000, help="seed of agent 0 (default 1000)")
-    parser.add_argument("--presets", nargs="+", default=list(robustness.PRESETS), choices=list(robustness.PRESETS))
+    parser.add_argument(
+        "--presets", nargs="+", default=list(robustness.PRESETS), choices=list(robustness.PRESETS)
+    )
     parser.add_argument("--steps", type=int, help="steps for every preset instead of its own")
     parser.add_argument("--baseline", default="", help="overrides of the 'before' runs, space-separated")
     parser.add_argument("--out", type=Path, default=Path("docs"), help="output folder (default docs/)")
@@ -44,7 +45,10 @@ def main(argv: list[str] | None = None) -> int:
         results[name] = _evaluate(preset, args.agents, args.seed, ())
         if baseline_overrides:
             baseline[name] = _evaluate(preset, args.agents, args.seed, baseline_overrides)
-        print(f"{name}: " + ", ".join(f"{k} {c['passed']}/{c['agents']}" for k, c in results[name]["checks"].items()))
+        print(
+            f"{name}: "
+            + ", ".join(f"{k} {c['passed']}/{c['agents']}" for k, c in results[name]["checks"].items())
+        )
     explanation, why = _explain(baseline_overrides, args.seed)
     meta = {
         "command": "python scripts/robustness.py " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:])),
@@ -71,8 +75,8 @@ def _evaluate(preset: robustness.Preset, agents: int, seed: int, overrides: tupl
 def _explain(overrides: tuple[str, ...], seed: int) -> tuple[str, bytes]:
     """The landscapes of one agent of the explained preset, under the 'before' overrides."""
     probe = list(range(0, EXPLAIN_STEPS, 10))
-    trajectory, found = robustness.landscapes(EXPLAIN_PRESET, seed, EXPLAIN_STEPS, probe, overrides)
-    text = robustness.explain(found)
+    trajectory, found = landscape.landscapes(EXPLAIN_PRESET, seed, EXPLAIN_STEPS, probe, overrides)
+    text = landscape.explain(found)
     title = f"{EXPLAIN_PRESET}, seed {seed}, {' '.join(overrides) or 'defaults'}"
     return text, robustness_report.why_figure(trajectory, found, title)
 

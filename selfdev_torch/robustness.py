@@ -19,6 +19,7 @@ from selfdev_torch.analysis import Scene, correlation, find_maxima, rolling_corr
 from selfdev_torch.config import compose_config
 from selfdev_torch.outputs import Recorder
 from selfdev_torch.run import Simulation, build
+from selfdev_torch.stats import wilson_interval
 
 LIMIT_TOLERANCE = 1.0  # degrees: the head is "at a limit" within this of a pan or tilt limit
 COVERAGE_STEPS = (1000, 3000, 5000)
@@ -55,24 +56,7 @@ def run_population(
     recorder = Recorder(agents, preset.steps, device, cfg.log.flush_every)
     Simulation(agent, env, seed).run(preset.steps, recorder, progress=False)
     recorder.flush()
-    return recorder.trajectory(), scene_of(env)
-
-
-def scene_of(env: Any) -> Scene:
-    """What the checks need of an environment: its head limits, initial head, light period, maxima."""
-    maxima = env.maxima().cpu().numpy() if hasattr(env, "maxima") else None
-    period = round(2 * math.pi / abs(env.delta)) if getattr(env, "delta", 0) else Scene.light_period
-    return Scene(tuple(env.pan_limits), tuple(env.tilt_limits), tuple(env.initial_head), maxima, period)
-
-
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a binomial share ``successes / n`` (95% for ``z = 1.96``)."""
-    if n == 0:
-        return 0.0, 1.0
-    share = successes / n
-    centre = (share + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(share * (1 - share) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
+    return recorder.trajectory(), Scene.of(env)
 
 
 def at_limit(t: dict[str, np.ndarray], scene: Scene, tolerance: float = LIMIT_TOLERANCE) -> np.ndarray:
@@ -131,7 +115,7 @@ class Check:
 
     def as_dict(self) -> dict[str, Any]:
         n, k = len(self.passed), int(self.passed.sum())
-        low, high = wilson(k, n)
+        low, high = wilson_interval(k, n)
         return {
             "criterion": self.criterion,
             "agents": n,
@@ -184,8 +168,9 @@ def _light_stability(t: dict[str, np.ndarray], scene: Scene, result: Result) -> 
     pan = correlation(t["h_pan"][:, half:], t["light_pan"][:, half:])
     tilt = correlation(t["h_tilt"][:, half:], t["light_tilt"][:, half:])
     events = tracking_events(t, scene.light_period)
-    for_good = np.array([bool(e["lost"]) and (not e["regained"] or e["regained"][-1] < e["lost"][-1])
-                         for e in events])
+    for_good = np.array(
+        [bool(e["lost"]) and (not e["regained"] or e["regained"][-1] < e["lost"][-1]) for e in events]
+    )
     result.per_agent.update(
         corr_pan_second_half=pan,
         corr_tilt_second_half=tilt,
@@ -195,10 +180,19 @@ def _light_stability(t: dict[str, np.ndarray], scene: Scene, result: Result) -> 
         light_regained_at=[e["regained"] for e in events],
     )
     result.checks += [
-        Check("tracks", "corr(h_pan, light_pan) >= 0.9 and corr(h_tilt, light_tilt) >= 0.8 over the "
-              "second half", (pan >= 0.9) & (tilt >= 0.8), 1.0),
-        Check("never_lost_for_good", "the light, once held (one-period correlation >= 0.9), is not lost "
-              "(< 0.5) without being held again before the end", ~for_good, 1.0),
+        Check(
+            "tracks",
+            "corr(h_pan, light_pan) >= 0.9 and corr(h_tilt, light_tilt) >= 0.8 over the second half",
+            (pan >= 0.9) & (tilt >= 0.8),
+            1.0,
+        ),
+        Check(
+            "never_lost_for_good",
+            "the light, once held (one-period correlation >= 0.9), is not lost "
+            "(< 0.5) without being held again before the end",
+            ~for_good,
+            1.0,
+        ),
     ]
 
 
@@ -206,13 +200,20 @@ def _head_stability(t: dict[str, np.ndarray], scene: Scene, result: Result) -> N
     start = np.array(scene.initial_head, dtype=np.float64)
     end = np.stack([t["h_pan"][:, -1], t["h_tilt"][:, -1]], -1)
     distance = np.hypot(*(end - start).T)
-    still = np.abs(np.diff(t["h_pan"][:, -200:], axis=1)).max(1) < 0.5
+    last = slice(-min(200, t["h_pan"].shape[1]), None)
+    spread = np.maximum(np.ptp(t["h_pan"][:, last], axis=1), np.ptp(t["h_tilt"][:, last], axis=1))
+    still = spread <= 2.0
     moving = (np.abs(t["m_dpan"]) > 0.01) | (np.abs(t["m_dtilt"]) > 0.01)
     last_move = np.where(moving.any(1), t["h_pan"].shape[1] - 1 - moving[:, ::-1].argmax(1), 0)
     result.per_agent.update(stop_distance=distance, last_move_step=last_move)
     result.checks += [
-        Check("stops_near_start", "the head stops (no pan move over 0.5 deg in the last 200 steps) "
-              "within 15 deg of its initial position", still & (distance <= 15.0), 0.9),
+        Check(
+            "stops_near_start",
+            "the head has stopped (pan and tilt each within a 2° span over the "
+            "last 200 steps) within 15° of its initial position",
+            still & (distance <= 15.0),
+            0.9,
+        ),
     ]
 
 
@@ -232,7 +233,9 @@ def _predictability(t: dict[str, np.ndarray], scene: Scene, result: Result) -> N
     result.per_agent["share_at_pan_above_0"] = right
     limit = result.per_agent["limit_share_second_half"]
     result.checks += [
-        Check("both_sides", "between 10% and 90% of the run at pan > 0", (right >= 0.1) & (right <= 0.9), 0.9),
+        Check(
+            "both_sides", "between 10% and 90% of the run at pan > 0", (right >= 0.1) & (right <= 0.9), 0.9
+        ),
         Check("not_at_limit", "at most 20% of the second half at a head limit", limit <= 0.2, 1.0),
     ]
 
@@ -243,7 +246,9 @@ def _familiarity(t: dict[str, np.ndarray], scene: Scene, result: Result) -> None
     final = coverage(t, scene, result.steps)
     limit = result.per_agent["limit_share_second_half"]
     result.checks += [
-        Check("covers_pan_range", f"covers >= 90% of the pan range by step {result.steps}", final >= 0.9, 0.9),
+        Check(
+            "covers_pan_range", f"covers >= 90% of the pan range by step {result.steps}", final >= 0.9, 0.9
+        ),
         Check("not_at_limit", "at most 20% of the second half at a head limit", limit <= 0.2, 1.0),
     ]
 
@@ -253,20 +258,39 @@ def _aibo(t: dict[str, np.ndarray], scene: Scene, result: Result) -> None:
     held = np.array([int((m.dwell >= 20).sum()) for m in found])
     switches = np.array([m.switches for m in found])
     quarter = result.steps // 4
-    rises = {
-        key: (float(t[key][:, 1:quarter].mean()), float(t[key][:, -quarter:].mean())) for key in ("P", "F")
-    }
+    rises = {key: _rise(t[key][:, 1:quarter].mean(1), t[key][:, -quarter:].mean(1)) for key in ("P", "F")}
     limit = result.per_agent["limit_share_run"]
     result.per_agent.update(patches_held=held, switches=switches)
-    result.population.update({f"{key}_first_last_quarter": value for key, value in rises.items()})
-    rise = all(last > first for first, last in rises.values())
+    result.population.update({f"{key}_rise": value for key, value in rises.items()})
+    rise = all(r["rises"] for r in rises.values())
     result.checks += [
         Check("not_at_limit", "at most 20% of the run pressed on a head limit", limit <= 0.2, 1.0),
-        Check("holds_and_moves", "holds >= 2 light maxima (>= 20 settled steps each) and moves between "
-              "them", (held >= 2) & (switches >= 1), 1.0),
-        Check("p_and_f_rise", "P and F rise from the first quarter to the last (means over agents)",
-              np.full(result.agents, rise), 1.0),
+        Check(
+            "holds_and_moves",
+            "holds >= 2 light maxima (>= 20 settled steps each) and moves between them",
+            (held >= 2) & (switches >= 1),
+            1.0,
+        ),
+        Check(
+            "p_and_f_rise",
+            "P and F rise from the first quarter to the last: the mean over agents "
+            "of the rise exceeds twice its standard error (one verdict for the population)",
+            np.full(result.agents, rise),
+            1.0,
+        ),
     ]
+
+
+def _rise(first: np.ndarray, last: np.ndarray) -> dict[str, Any]:
+    """The first- and last-quarter means over agents, and whether the paired rise is more than
+    twice its standard error (a rise of 0.001 in P is no rise)."""
+    change = last - first
+    error = change.std(ddof=1) / math.sqrt(len(change)) if len(change) > 1 else 0.0
+    return {
+        "first": float(first.mean()),
+        "last": float(last.mean()),
+        "rises": bool(change.mean() > 2 * error and change.mean() > 0),
+    }
 
 
 EVALUATORS = {
@@ -323,104 +347,29 @@ def figures_line(result: dict[str, Any]) -> str:
             parts.append(f"pan coverage by step {steps}: mean {values.mean():.0%}, min {values.min():.0%}")
     if "stop_distance" in per_agent:
         distance = np.asarray(per_agent["stop_distance"], dtype=float)
-        parts.append(f"stop distance from the start: median {np.median(distance):.1f}°, max {distance.max():.1f}°")
+        parts.append(
+            f"stop distance from the start: median {np.median(distance):.1f}°, max {distance.max():.1f}°"
+        )
     if "light_lost_at" in per_agent:
         lost = [len(e) for e in per_agent["light_lost_at"]]
         regained = [len(e) for e in per_agent["light_regained_at"]]
         first = [e[0] for e in per_agent["light_lost_at"] if e]
         when = f", first losses at steps {sorted(first)[:8]}" if first else ""
-        parts.append(f"light lost {sum(lost)} times by {sum(1 for n in lost if n)} agents, regained {sum(regained)} times{when}")
+        parts.append(
+            f"light lost {sum(lost)} times by {sum(1 for n in lost if n)} agents, "
+            f"regained {sum(regained)} times{when}"
+        )
         corr = np.asarray(per_agent["corr_pan_second_half"], dtype=float)
-        parts.append(f"corr pan min {corr.min():.3f}, tilt min {np.min(per_agent['corr_tilt_second_half']):.3f}")
+        parts.append(
+            f"corr pan min {corr.min():.3f}, tilt min {np.min(per_agent['corr_tilt_second_half']):.3f}"
+        )
     if "patches_held" in per_agent:
         held = np.asarray(per_agent["patches_held"])
         parts.append(f"maxima held per agent {held.min()}–{held.max()} (mean {held.mean():.1f})")
-        for key, (first, last) in result["population"].items():
-            parts.append(f"{key.split('_')[0]} {first:.3f} → {last:.3f}")
+        for key, rise in result["population"].items():
+            parts.append(
+                f"{key.split('_')[0]} {rise['first']:.3f} → {rise['last']:.3f} (first → last quarter)"
+            )
     run_limit = np.asarray(per_agent["limit_share_run"], dtype=float)
     parts.append(f"time at a limit over the whole run: max {run_limit.max():.0%}")
     return "; ".join(parts) + "."
-
-
-# ---------------------------------------------------------------------------------------------
-# why the limits attract: what one agent predicts and selects on chosen steps
-
-
-@dataclass
-class Landscape:
-    """One agent's candidates at one step: commands, predicted and true anticipated rewards."""
-
-    step: int
-    head: tuple[float, float]
-    commands: np.ndarray  # (N, 2) in degrees, as executed (after any clipping to the reach)
-    predicted: np.ndarray  # (N,) the reward anticipated through the devices (T = 1)
-    true: np.ndarray  # (N,) the reward the same command would really have brought
-    chosen: int
-    tied: int  # candidates within the tie tolerance of the best predicted reward
-    memory_near: int  # Πmotiv prototypes within ``radius`` (normalised) of the current S
-
-
-def landscapes(
-    preset: str, seed: int, steps: int, probe: list[int], overrides: tuple[str, ...] = (), radius: float = 0.05
-) -> tuple[dict[str, np.ndarray], list[Landscape]]:
-    """Runs one agent (seed ``seed``) of ``preset`` and records :class:`Landscape` at ``probe`` steps.
-
-    The true reward of a candidate is found by stepping copies of the environment, Πs and the
-    motivation with it, so the run itself is untouched (the grid generator draws no random
-    numbers). Horizon 1 only: the anticipated reward is then one evaluation of eq 11.
-    """
-    cfg = compose_config(
-        [f"experiment={preset}", "agents=1", f"steps={steps}", f"seed={seed}", *overrides]
-    )
-    agent, env, device = build(cfg)
-    simulation = Simulation(agent, env, seed)
-    recorder = Recorder(1, steps, device, cfg.log.flush_every)
-    found = []
-    for t in range(steps):
-        if t in probe:
-            found.append(_landscape(agent, env, t, radius))
-        recorder.record(simulation.step())
-    recorder.flush()
-    return recorder.trajectory(), found
-
-
-def _landscape(agent: Any, env: Any, step: int, radius: float) -> Landscape:
-    import copy
-
-    import torch
-
-    actuation = agent.actuation
-    commands = actuation.generator.generate(1, agent.rng)
-    if actuation.reachable:
-        low, high = agent.normalisation.reach(agent.s)
-        commands = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
-    predicted = actuation.anticipate(
-        commands, agent.s, agent.motiv, agent.predictors, agent.states, agent.motivation.reward
-    )[0]
-    in_units = agent.normalisation.motor_units(commands[0])
-    true = []
-    for n in range(commands.shape[1]):
-        world = copy.deepcopy(env)
-        s_next = agent.normalisation.sensory(world.step(in_units[n : n + 1])[0])
-        sm = torch.cat([commands[:, n], agent.s], -1)
-        error, _ = copy.deepcopy(agent.predictors.s).learn(sm, s_next, agent.states.s)
-        motiv = copy.deepcopy(agent.motivation).update(sm, s_next, error)
-        true.append(float(agent.motivation.reward(motiv, agent.motiv)[0]))
-    best = predicted.max()
-    memory = getattr(agent.predictors.motiv, "inputs", None)
-    near = 0
-    if memory is not None:
-        count = agent.predictors.motiv.count
-        near = int((memory[0, :count, 2:] - agent.s[0]).norm(dim=-1).lt(radius).sum())
-    norm = agent.normalisation
-    head = norm.low[4:] + agent.s[0, 2:] * norm.span[4:]
-    return Landscape(
-        step,
-        (float(head[0]), float(head[1])),
-        in_units.cpu().numpy(),
-        predicted.cpu().numpy(),
-        np.array(true),
-        int(predicted.argmax()),
-        int((predicted >= best - actuation.tie_tolerance).sum()),
-        near,
-    )
