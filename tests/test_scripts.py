@@ -233,12 +233,12 @@ def test_pool_summarises_all_runs_together(compared, in_process, tmp_path, capsy
 
 def test_a_failed_run_is_listed_and_exits_3(in_process, tmp_path):
     """A run that meets a NaN leaves a folder without trajectory; the others are compared."""
-    args = ["--predictors", "elman:lr=1e30", "last_value", "--experiments", "familiarity"]
+    args = ["--predictors", "elman:lr=1e30,warmup=0", "last_value", "--experiments", "familiarity"]
     out = tmp_path / "out"
     assert in_process(compare_predictors, *args, "--seeds", 1, "--steps", 20, "--out", out) == 3
     assert {r["predictor"] for r in read_csv(out / "comparison.csv")} == {"last_value"}
     text = (out / "comparison.md").read_text()
-    assert "## Failed or incomplete runs" in text and "familiarity / elman:lr=1e30" in text
+    assert "## Failed or incomplete runs" in text and "familiarity / elman:lr=1e30,warmup=0" in text
 
 
 # --- help, mistakes and the shared helpers -----------------------------------------------------
