@@ -126,7 +126,10 @@ def probe_run(cfg: DictConfig, steps: int, every: int, probe_cfg: DictConfig | N
     tees = None
     if probe_cfg is not None:
         rng = AgentRNG.for_population(cfg.seed, agent.agents, agent.device)
-        made = build_devices(Devices(*(_predictor_factory(probe_cfg, name) for name in DEVICES)), rng)
+        try:
+            made = build_devices(Devices(*(_predictor_factory(probe_cfg, name) for name in DEVICES)), rng)
+        except ConfigError as error:  # the probe's devices share the config's predictor keys
+            raise ConfigError(f"probe {error.key}", error.message) from None
         tees = Devices(*(Tee(d, p) for d, p in zip(agent.predictors, made, strict=True)))
         agent.predictors = tees
     simulation = Simulation(agent, env, cfg.seed)

@@ -112,7 +112,7 @@ def test_replay_draws_from_the_kept_window_only():
 @pytest.mark.parametrize(
     "kwargs, key",
     [
-        ({"replay": 0, "replay_updates": 2}, "replay_updates"),
+        ({"replay_batch": 0}, "replay_batch"),
         ({"standardise": 1}, "standardise"),
         ({"warmup": -1}, "warmup"),
     ],

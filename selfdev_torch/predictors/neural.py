@@ -19,7 +19,7 @@ import torch
 from selfdev_torch import checks
 from selfdev_torch.predictors.base import Predictor, detach_state, mean_abs_error, squeeze_state
 from selfdev_torch.rng import AgentRNG
-from selfdev_torch.types import ConfigError, State, Tensor
+from selfdev_torch.types import State, Tensor
 
 OptimizerFactory = Callable[..., torch.optim.Optimizer]
 # The paper's training: one step per pair on raw values (with optimizer=SGD at lr). Tests that
@@ -60,7 +60,8 @@ class NeuralPredictor(Predictor):
         replay: the last ``replay`` pairs (with the recurrent state each was seen in) are kept;
             0 keeps none.
         replay_updates: extra optimizer steps per ``learn``, each on ``replay_batch`` pairs
-            drawn uniformly from the kept ones with the agent's own random stream.
+            drawn uniformly from the kept ones with the agent's own random stream (none when
+            ``replay`` is 0).
         replay_batch: pairs per extra step.
         warmup: until this many pairs were learned, every prediction is the mean target seen
             (0.5 before any), so all candidates tie and the actuation's random tie-breaking
@@ -93,8 +94,6 @@ class NeuralPredictor(Predictor):
         self.replay_updates = checks.integer("replay_updates", replay_updates, 0)
         self.replay_batch = checks.integer("replay_batch", replay_batch, 1)
         self.warmup = checks.integer("warmup", warmup, 0)
-        if self.replay_updates > 0 and self.replay == 0:
-            raise ConfigError("replay_updates", "must be 0 when replay is 0 (no pairs are kept)")
         bound = 1.0 / math.sqrt(self.hidden)  # torch's init for RNN, GRU and LSTM
         self.params = {
             name: rng.uniform(shape, -bound, bound).to(self.device).requires_grad_()
@@ -152,7 +151,7 @@ class NeuralPredictor(Predictor):
             self.stats["y"].add(target)
             self._step(y, target[:, None])
         self._remember(x, target, state)
-        if self.replay_updates > 0:
+        if self.replay > 0 and self.replay_updates > 0:
             self._replay()
         self.seen += 1
         return mean_abs_error(prediction[:, 0], target), detach_state(squeeze_state(h))
