@@ -6,10 +6,16 @@ layers: 1             # tanh hidden layers
 # Online training (selfdev_torch/predictors/neural.py; README "Neural predictors" gives the
 # measurements behind each value, and how to switch them off for the paper's plain training:
 # one SGD step per pair on raw values).
-lr: 0.01              # learning rate of the default optimizer, Adam
+lr: 0.01              # learning rate of the default optimizer, Adam (light_stability, elman, 8 agents,
+                      # no clipped candidates: 0.003 tracked 3/8, 0.01 0/8, 0.03 0/8; the values below too)
 optimizer: null       # null: Adam at lr; or a torch.optim partial, e.g. {_target_: torch.optim.SGD, _partial_: true, lr: 0.1}
-standardise: true     # inputs and targets by their running mean and std, per agent and feature
-replay: 500           # pairs kept (with their recurrent state) for replay; 0: none
-replay_updates: 8     # extra optimizer steps per learned pair, each on replay_batch kept pairs
+standardise: true     # inputs and targets by their running mean and std, per agent and feature: the
+                      # reward varies by ~0.04 over the grid around 0.99, below raw online SGD's noise
+replay: 500           # pairs kept (with their recurrent state) for replay; 0: none (200 tracked 0/8)
+replay_updates: 8     # extra optimizer steps per learned pair, each on replay_batch kept pairs (16: 0/8,
+                      # and twice the time); on a prototype agent's stream the Elman's argmax regret
+                      # falls from 0.022 (plain training) to 0.006 (prototype 0.002)
 replay_batch: 64      # pairs per extra step, drawn from the agent's own random stream
-warmup: 300           # pairs learned before predictions are used: until then all candidates tie
+warmup: 300           # pairs learned before predictions are used: until then all candidates tie.
+                      # 50/100/500 tracked 2/8, 4/8, 1/8; with 100, 6/8 head_stability heads end at a
+                      # limit (300: 2/8). Numbers: docs/comparison/online_training.md
