@@ -6,7 +6,11 @@ test_predictors_more.py (the ``*-trained`` cases).
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -169,3 +173,24 @@ def test_during_warmup_every_candidate_ties():
     assert cfg.predictor.warmup > 20
     assert np.ptp(record.driver, axis=-1).max() == 0.0
     assert np.ptp(record.true, axis=-1).min() > 0.0
+
+
+def test_diagnose_script_writes_figure_arrays_and_summary(tmp_path):
+    script = Path(__file__).resolve().parent.parent / "scripts" / "diagnose_actuation.py"
+    out = tmp_path / "out"
+    args = ["experiment=light_stability", "agents=2", "seed=43", "--steps", "20", "--every", "10"]
+    done = subprocess.run([sys.executable, script, *args, "--out", out], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert (out / "diagnostics.png").stat().st_size > 0
+    with np.load(out / "diagnostics.npz") as arrays:
+        assert arrays["true"].shape == arrays["driver"].shape == (2, 2, 49)
+        assert arrays["regret_driver"].shape == (2, 2)
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["driver"]["mean_regret"]) == 2
+    bad = subprocess.run(
+        [sys.executable, script, "actuation.horizon=0", "--out", tmp_path / "bad"],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and len(bad.stderr.splitlines()) == 1 and "actuation.horizon" in bad.stderr
+    assert not (tmp_path / "bad").exists()
