@@ -61,7 +61,48 @@ def markdown(
                 "",
             ]
     lines += ["## Why the limits attracted", "", explanation, "", "![why](figures/robustness_why.png)", ""]
+    missed = shortfalls(results)
+    if missed:
+        lines += ["## Targets not met", "", *missed, ""]
     return "\n".join(lines)
+
+
+# Why a check still fails, when it does: what the measurements behind the defaults showed
+SHORTFALLS = {
+    ("head_stability", "stops_near_start"): (
+        "The head drifts during its first 50 steps and stops where the drift ends. Early on, a command "
+        "that once scored well (σ_h with a window of 2 rewards reversing the last move) is predicted "
+        "from its own prototype, while the zero command, never tried, is predicted as the mean of its "
+        "neighbours, which are all moves: the agent repeats a small move until it happens to try zero. "
+        "Wider tie tolerances (0.0015 and 0.003) made it try zero sooner, 25 of 32 stopping within 15° "
+        "over 1000 steps, but then the head keeps twitching once stopped (fig 7's stillness fails); a "
+        "stability window of 1, a local linear prototype fit (ridge 0.1, 1; k 10 with ridge 0.01) and "
+        "k = 6 gave 12–21 of 32."
+    ),
+    ("familiarity", "covers_pan_range"): (
+        "Seeking increases of F rewards repeating a recent transition, and a constant command repeats "
+        "one discretised transition while the head crosses a bin, so the head sweeps one way until a "
+        "limit. There no command pushes any more, but standing still repeats one transition exactly, "
+        "and a move away makes F fall, then rise again on the way back: the limits stay the most "
+        "familiar places, and coverage stops growing after the first sweeps."
+    ),
+    ("aibo", "not_at_limit"): (
+        "Pressed on a limit, the head keeps the brightest point still in the image (often at its "
+        "edge), so light stability, predictability and familiarity are all high there, whatever the "
+        "command; the clipping removes the push, not the appeal of the place."
+    ),
+}
+
+
+def shortfalls(results: dict[str, dict[str, Any]]) -> list[str]:
+    """The failing checks, each with what we learnt of why (:data:`SHORTFALLS`) where we know."""
+    lines = []
+    for name, result in results.items():
+        for key, check in result["checks"].items():
+            if not check["holds"]:
+                why = SHORTFALLS.get((name, key), "")
+                lines.append(f"- **{name} `{key}`**: {check['passed']}/{check['agents']} agents. {why}")
+    return lines
 
 
 def explanation(where: dict[str, Any], before: dict[str, Any], after: dict[str, Any]) -> str:
@@ -82,6 +123,24 @@ def explanation(where: dict[str, Any], before: dict[str, Any], after: dict[str, 
         )
     else:
         memory = f"- {held}, so here the memory was not narrowed to the push; {ranking}"
+    if b["best_pushes_at_limit"] >= 0.5:
+        verdict = (
+            "pushing is not only a misprediction. A push leaves the head still, so whatever the light "
+            "does, the transition is the one just seen: stable, predictable and familiar."
+        )
+    else:
+        verdict = (
+            "so pushing was mostly a misprediction: moving along or away from the limit would have "
+            "brought more, but the devices rated the push highest."
+        )
+    if a["at_limit"]:
+        after_limit = (
+            f"no candidate can push ({_pct(a['chosen_pushes_at_limit'])} of choices at a limit pushed). "
+            f"The memory held {a['memory_near_at_limit']:.1f} prototypes with "
+            f"{a['commands_near_at_limit']:.1f} distinct commands near the state at a limit."
+        )
+    else:
+        after_limit = "the same agent kept away from the limits."
     return "\n".join(
         [
             f"{where['preset']}, seed {where['seed']} run alone (agent {where['agent']} of the population "
@@ -92,15 +151,11 @@ def explanation(where: dict[str, Any], before: dict[str, Any], after: dict[str, 
             "",
             f"- **Before**, the head was at a limit on {b['at_limit']} of the {b['probed']} probed "
             f"steps. There the chosen command pushed into the limit on {_pct(b['chosen_pushes_at_limit'])} "
-            f"of them, and the truly best command did on {_pct(b['best_pushes_at_limit'])}: pushing is "
-            "not only a misprediction. A push leaves the head still, so whatever the light does, the "
-            "transition is the one just seen: stable, predictable and familiar.",
+            f"of them, and the truly best command did on {_pct(b['best_pushes_at_limit'])}: {verdict}",
             memory,
             f"- **After** (candidates clipped to the head's reach, counted once; the memory a ring of the "
             f"last 1000 pairs), the head was at a limit on {a['at_limit']} of the {a['probed']} probed "
-            f"steps and no candidate can push ({_pct(a['chosen_pushes_at_limit'])} of choices at a limit "
-            f"pushed). The memory held {a['memory_near_at_limit']:.1f} prototypes with "
-            f"{a['commands_near_at_limit']:.1f} distinct commands near the state at a limit.",
+            f"steps: {after_limit}",
         ]
     )
 

@@ -18,7 +18,8 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from tensorboard.plugins.hparams import metadata as hparams_metadata
 
 from selfdev_torch import cli
-from selfdev_torch.run import flat_config, run
+from selfdev_torch.outputs import flat_config
+from selfdev_torch.run import run
 from selfdev_torch.types import TRAJECTORY_KEYS
 
 # the subprocesses: one intra-op thread (tiny tensors; extra threads only contend on 2 cores)
@@ -93,7 +94,8 @@ def test_failed_job_lets_the_others_run(tmp_path):
     lines = result.stderr.splitlines()
     assert len(lines) == 1 and "non-finite" in lines[0] and "step" in lines[0], result.stderr
     failed, good = sorted(p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith("."))
-    assert not (failed / "metrics.json").exists() and str(failed) in lines[0]
+    assert "job predictor=elman predictor.lr=1e+30" in lines[0] and str(failed) in lines[0]
+    assert json.loads((failed / "metrics.json").read_text())["status"] == "failed"
     check_run_folder(good, agents=1, steps=STEPS)
 
 
