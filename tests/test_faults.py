@@ -194,7 +194,9 @@ def test_unwritable_folder_during_the_run_rescues_the_steps(tmp_path):
 
 def test_nan_mid_run_keeps_every_agents_steps_before_it(tmp_path):
     folder = tmp_path / "run"
-    args = ["predictor=elman", "predictor.lr=3", "steps=300", *SMALL, f"hydra.run.dir={folder}"]
+    plain = ["predictor.standardise=false", "predictor.replay=0", "predictor.warmup=0"]  # the paper's
+    sgd = "predictor.optimizer={_target_:torch.optim.SGD,_partial_:true,lr:3}"  # training, diverging
+    args = ["predictor=elman", *plain, sgd, "steps=300", *SMALL, f"hydra.run.dir={folder}"]
     result = app(args, tmp_path)
     assert result.returncode == cli.EXIT_NONFINITE, result.stderr
     line = single_line(result.stderr)

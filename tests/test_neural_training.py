@@ -194,3 +194,13 @@ def test_diagnose_script_writes_figure_arrays_and_summary(tmp_path):
     )
     assert bad.returncode == 2 and len(bad.stderr.splitlines()) == 1 and "actuation.horizon" in bad.stderr
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.parametrize("standardise", [False, True])
+def test_reported_error_carries_no_graph(standardise):
+    """The error feeds P and so Πmotiv's target: it must not hold Πs's autograd graph."""
+    net = make(Elman, 2, hidden=3, standardise=standardise, warmup=0, replay=0)
+    x, y = stream(1, 2, 2)
+    error, state = net.learn(x[0], y[0], net.initial_state(2))
+    assert not error.requires_grad and error.grad_fn is None
+    assert not state.requires_grad

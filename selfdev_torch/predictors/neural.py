@@ -146,7 +146,7 @@ class NeuralPredictor(Predictor):
             for step in self._inputs:
                 y, h = self.forward(step, h)
             with torch.no_grad():  # the prediction before this pair counts in the statistics
-                prediction = self._tied(y) if self.seen < self.warmup else self._unscale(y)
+                prediction = (self._tied(y) if self.seen < self.warmup else self._unscale(y)).detach()
             self.stats["x"].add(x)
             self.stats["y"].add(target)
             self._step(y, target[:, None])
