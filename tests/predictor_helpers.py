@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import torch
+
+from selfdev_torch.predictors.neural import PLAIN, NeuralPredictor
 
 
 def run_learn(predictor, xs: torch.Tensor, ys: torch.Tensor, state=None):
@@ -79,3 +83,20 @@ def agent_slice(value, agent: int):
     if isinstance(value, list | tuple):
         return type(value)(agent_slice(v, agent) for v in value)
     return value
+
+
+def paper_training(cls, kwargs: dict) -> dict:
+    """``kwargs`` for ``cls`` with the neural base's options off (``PLAIN``) and SGD at ``lr``
+    (0.1 unless given) unless an optimizer is given: the paper's one step per pair on raw
+    values, which the torch.nn and autograd references here reproduce."""
+    if not (isinstance(cls, type) and issubclass(cls, NeuralPredictor)):
+        return kwargs
+    out = {**PLAIN, **kwargs}
+    if "optimizer" not in out:
+        out["optimizer"] = partial(torch.optim.SGD, lr=out.pop("lr", 0.1))
+    return out
+
+
+def plain_member(cls, **kwargs):
+    """An ensemble member factory with the paper's training (:func:`paper_training`)."""
+    return partial(cls, **paper_training(cls, kwargs))

@@ -157,12 +157,16 @@ def test_same_seed_same_trajectory(predictor, tmp_path, make_cfg):
         assert np.array_equal(first[key], second[key]), key
 
 
-@pytest.mark.parametrize("override", ["predictor=prototype", "predictor=elman", "actuation=random"])
+# the Elman with its replay and warm-up on, lighter than the defaults to keep the test short
+ELMAN = "predictor=elman predictor.replay_updates=2 predictor.replay_batch=8 predictor.warmup=50"
+
+
+@pytest.mark.parametrize("override", ["predictor=prototype", ELMAN, "actuation=random"])
 def test_population_equals_agents_alone(override, tmp_path, make_cfg):
-    seed, steps = 7, 200
-    population = run_to(tmp_path / "all", make_cfg(override, f"seed={seed}", steps=steps, agents=3))
+    seed, steps, overrides = 7, 200, override.split()
+    population = run_to(tmp_path / "all", make_cfg(*overrides, f"seed={seed}", steps=steps, agents=3))
     for i in range(3):
-        alone = run_to(tmp_path / f"{i}", make_cfg(override, f"seed={seed + i}", steps=steps, agents=1))
+        alone = run_to(tmp_path / f"{i}", make_cfg(*overrides, f"seed={seed + i}", steps=steps, agents=1))
         for key in TRAJECTORY_KEYS:
             np.testing.assert_allclose(population[key][i], alone[key][0], rtol=0, atol=1e-5, err_msg=key)
 

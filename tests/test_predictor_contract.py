@@ -56,6 +56,15 @@ CASES = {  # every predictor class, with the variants that add state (optimizer 
     "ensemble-lstm-bptt2": (Ensemble, {"member": partial(LSTM, hidden=4, bptt=2), "members": 2}),
     "ensemble-prototype": (Ensemble, {"member": partial(Prototype, capacity=20), "members": 3}),
 }
+TRAINING = {"standardise": True, "replay": 6, "replay_updates": 2, "replay_batch": 4, "warmup": 3}
+CASES.update(  # the neural base's training past its warm-up: moments, replay ring and stream
+    {
+        "mlp-trained": (MLP, {"hidden": 8, **TRAINING}),
+        "elman-trained": (Elman, {"hidden": 5, **TRAINING}),
+        "gru-trained-bptt2": (GRU, {"hidden": 5, "bptt": 2, **TRAINING}),
+        "lstm-trained": (LSTM, {"hidden": 5, **TRAINING}),
+    }
+)
 
 
 @pytest.fixture(autouse=True)

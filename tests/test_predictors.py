@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from predictor_helpers import data, run_learn  # tests/predictor_helpers.py
+from predictor_helpers import data, paper_training, run_learn  # tests/predictor_helpers.py
 from torch import nn
 from torch.testing import assert_close
 
@@ -19,7 +19,7 @@ CLASSES = {"prototype": Prototype, "elman": Elman, "last_value": LastValue}
 
 def build(cls, out_dim: int, seed: int = 0, agents: int = 1, **kwargs):
     rng = AgentRNG.for_population(seed, agents).child("predictor")
-    return cls(agents, IN_DIM, out_dim, rng, torch.device("cpu"), **kwargs)
+    return cls(agents, IN_DIM, out_dim, rng, torch.device("cpu"), **paper_training(cls, kwargs))
 
 
 def sinusoid(steps: int, out_dim: int, delta: float = 0.37) -> tuple[torch.Tensor, torch.Tensor]:

@@ -12,7 +12,14 @@ from pathlib import Path
 
 import pytest
 import torch
-from predictor_helpers import assert_same, data, run_learn, tmap  # tests/predictor_helpers.py
+from predictor_helpers import (  # tests/predictor_helpers.py
+    assert_same,
+    data,
+    paper_training,
+    plain_member,
+    run_learn,
+    tmap,
+)
 from torch import nn
 from torch.testing import assert_close
 
@@ -49,7 +56,7 @@ def one_thread():
 def build(cls, out_dim: int, seed: int = 0, agents: int = 1, **kwargs):
     """A predictor built as the agent builds Πs: on the child stream ``predictor_s``."""
     rng = AgentRNG.for_population(seed, agents).child("predictor_s")
-    return cls(agents, IN_DIM, out_dim, rng, CPU, **kwargs)
+    return cls(agents, IN_DIM, out_dim, rng, CPU, **paper_training(cls, kwargs))
 
 
 def sinusoid(steps: int, out_dim: int, delta: float = 0.37) -> tuple[torch.Tensor, torch.Tensor]:
@@ -146,7 +153,7 @@ LEARNERS = {  # class, hyperparameters, steps (default sizes; learning rates rai
     "mlp": (MLP, {"lr": 0.3}, 200),
     "gru": (GRU, {"lr": 0.5}, 300),
     "lstm": (LSTM, {"lr": 0.7}, 300),
-    "ensemble-elman": (Ensemble, {"member": partial(Elman, lr=0.3), "members": 2}, 200),
+    "ensemble-elman": (Ensemble, {"member": plain_member(Elman, lr=0.3), "members": 2}, 200),
     "ensemble-prototype": (Ensemble, {"member": partial(Prototype, capacity=100), "members": 2}, 200),
 }
 
@@ -214,8 +221,8 @@ STATEFUL = {
     "elman": (Elman, {"hidden": 5}),
     "gru": (GRU, {"hidden": 5}),
     "lstm": (LSTM, {"hidden": 5, "bptt": 2}),
-    "ensemble-lstm": (Ensemble, {"member": partial(LSTM, hidden=4), "members": 2}),
-    "ensemble-gru": (Ensemble, {"member": partial(GRU, hidden=4), "members": 2}),
+    "ensemble-lstm": (Ensemble, {"member": plain_member(LSTM, hidden=4), "members": 2}),
+    "ensemble-gru": (Ensemble, {"member": plain_member(GRU, hidden=4), "members": 2}),
 }
 
 
@@ -416,7 +423,9 @@ def test_rls_starts_from_zero_and_identity_over_delta():
 
 
 def identical_elman_members(agents: int, out_dim: int) -> Ensemble:
-    ensemble = build(Ensemble, out_dim, seed=4, agents=agents, member=partial(Elman, hidden=5), members=4)
+    ensemble = build(
+        Ensemble, out_dim, seed=4, agents=agents, member=plain_member(Elman, hidden=5), members=4
+    )
     for member in ensemble.members[1:]:
         member.load_state_dict(ensemble.members[0].state_dict())
     return ensemble
@@ -448,7 +457,9 @@ def test_ensemble_of_identical_members_disagrees_exactly_zero(name):
 
 def test_ensemble_of_independent_elman_members_disagrees():
     agents, out_dim = 2, 4
-    ensemble = build(Ensemble, out_dim, seed=4, agents=agents, member=partial(Elman, hidden=5), members=3)
+    ensemble = build(
+        Ensemble, out_dim, seed=4, agents=agents, member=plain_member(Elman, hidden=5), members=3
+    )
     first, second = ensemble.members[0].params, ensemble.members[1].params
     assert not torch.equal(first["weight_ih"], second["weight_ih"])
     xs, ys = data(12, agents, out_dim, seed=5)
@@ -463,7 +474,7 @@ def test_ensemble_of_independent_elman_members_disagrees():
 
 def test_ensemble_mean_and_disagreement_are_those_of_the_members():
     agents, out_dim, candidates = 2, 4, 5
-    ensemble = build(Ensemble, out_dim, seed=7, agents=agents, member=partial(GRU, hidden=4), members=3)
+    ensemble = build(Ensemble, out_dim, seed=7, agents=agents, member=plain_member(GRU, hidden=4), members=3)
     xs, ys = data(6, agents, out_dim, seed=7)
     _, state = run_learn(ensemble, xs, ys)
     query = torch.rand(agents, candidates, IN_DIM, generator=torch.Generator().manual_seed(8))
@@ -488,7 +499,7 @@ def test_ensemble_mean_and_disagreement_are_those_of_the_members():
 def test_ensemble_state_is_the_tuple_of_its_members_states():
     """Member i is the member class built on the child stream ``member_i``, trained alone."""
     agents, out_dim, seed = 2, 4, 3
-    member = partial(LSTM, hidden=4, bptt=2, optimizer=ADAM)
+    member = plain_member(LSTM, hidden=4, bptt=2, optimizer=ADAM)
 
     def parent():
         return AgentRNG.for_population(seed, agents).child("predictor_s")

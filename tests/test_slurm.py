@@ -102,11 +102,11 @@ def test_sweep_runs_every_job_on_the_cluster(slurm_env, tmp_path):
 def test_failed_job_is_reported_with_its_overrides(slurm_env, tmp_path):
     """A NaN in one job of three: one line naming that job's folder (its overrides), exit 3."""
     folder = tmp_path / "sweep"
-    args = ["predictor=elman", "predictor.lr=1e-3,1e30,1e-2", f"steps={STEPS}"]
+    args = ["predictor=elman", "predictor.lr=1e-3,1e30,1e-2", "predictor.warmup=0", f"steps={STEPS}"]
     result = sweep(args, folder, slurm_env)
     assert result.returncode == 3, result.stderr
     lines = result.stderr.splitlines()
-    bad = folder / f"1_predictor.lr=1e+30,predictor=elman,steps={STEPS}"
+    bad = folder / f"1_predictor.lr=1e+30,predictor.warmup=0,predictor=elman,steps={STEPS}"
     assert len(lines) == 1 and "non-finite" in lines[0] and str(bad) in lines[0], result.stderr
     first, failed, last = job_folders(folder)
     assert failed == bad  # its steps before the NaN are kept, marked failed

@@ -22,6 +22,9 @@ from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import State, Tensor
 
 OptimizerFactory = Callable[..., torch.optim.Optimizer]
+# The paper's training: one step per pair on raw values (with optimizer=SGD at lr). Tests that
+# compare with torch.nn and autograd use it; the README gives it as overrides.
+PLAIN = {"standardise": False, "replay": 0, "replay_updates": 0, "warmup": 0}
 
 
 def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
@@ -30,7 +33,7 @@ def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
 
 
 class NeuralPredictor(Predictor):
-    """Base of the neural predictors: batched weights, one online update per step.
+    """Base of the neural predictors: batched weights, trained online on the stream of pairs.
 
     A subclass gives ``shapes()`` (name → per-agent shape of each weight), ``initial_state`` and
     ``cell(x (A, N, D_in), state) -> (y (A, N, D_out), state)``: one step of the network.
@@ -39,14 +42,30 @@ class NeuralPredictor(Predictor):
     current prediction. Recurrent networks backpropagate through the last ``bptt`` steps
     (truncated BPTT): the inputs and the states before them are kept, and the network is
     unrolled from the state ``bptt`` steps back. ``bptt = 1`` treats the previous state as an
-    input, the classic online Elman training the paper uses.
+    input, the classic online Elman training the paper uses. On top of it, by default: Adam,
+    standardisation, a replay window with extra updates and a warm-up (the README's "Neural
+    predictors" gives the measurements behind each default). ``PLAIN`` switches them off:
+    the paper's one SGD step per pair on raw values.
 
     Args:
         hidden: hidden units.
-        lr: learning rate of the default SGD optimizer.
+        lr: learning rate of the default optimizer, Adam.
         optimizer: a ``torch.optim`` class or partial (Hydra ``_partial_: true``) taking the
-            parameter list; overrides ``lr``.
+            parameter list; overrides ``lr``. ``None``: Adam at ``lr``.
         bptt: truncation window k of backpropagation through time, in steps.
+        standardise: the network sees inputs and targets standardised by their running mean
+            and standard deviation (per agent and feature, over all pairs seen), and its output
+            is mapped back. The motivation targets vary by ~0.01 around ~0.99: raw, their
+            differences between commands are below the noise of online SGD.
+        replay: the last ``replay`` pairs (with the recurrent state each was seen in) are kept;
+            0 keeps none.
+        replay_updates: extra optimizer steps per ``learn``, each on ``replay_batch`` pairs
+            drawn uniformly from the kept ones with the agent's own random stream (none when
+            ``replay`` is 0).
+        replay_batch: pairs per extra step.
+        warmup: until this many pairs were learned, every prediction is the mean target seen
+            (0.5 before any), so all candidates tie and the actuation's random tie-breaking
+            explores, instead of following the slope of the random initial weights.
     """
 
     def __init__(
@@ -57,23 +76,40 @@ class NeuralPredictor(Predictor):
         rng: AgentRNG,
         device: torch.device,
         hidden: int = 12,
-        lr: float = 0.1,
+        lr: float = 0.01,
         optimizer: OptimizerFactory | None = None,
         bptt: int = 1,
+        standardise: bool = True,
+        replay: int = 500,
+        replay_updates: int = 8,
+        replay_batch: int = 64,
+        warmup: int = 300,
     ) -> None:
         super().__init__(agents, in_dim, out_dim, rng, device)
         self.hidden = checks.integer("hidden", hidden, 1)
         self.lr = checks.number("lr", lr, 0.0, open_low=True)
         self.bptt = checks.integer("bptt", bptt, 1)
+        self.standardise = checks.boolean("standardise", standardise)
+        self.replay = checks.integer("replay", replay, 0)
+        self.replay_updates = checks.integer("replay_updates", replay_updates, 0)
+        self.replay_batch = checks.integer("replay_batch", replay_batch, 1)
+        self.warmup = checks.integer("warmup", warmup, 0)
         bound = 1.0 / math.sqrt(self.hidden)  # torch's init for RNN, GRU and LSTM
         self.params = {
             name: rng.uniform(shape, -bound, bound).to(self.device).requires_grad_()
             for name, shape in self.shapes().items()
         }
-        factory = optimizer if optimizer is not None else partial(torch.optim.SGD, lr=self.lr)
+        factory = optimizer if optimizer is not None else partial(torch.optim.Adam, lr=self.lr)
         self.optimizer = factory(list(self.params.values()))
         self._inputs: deque[Tensor] = deque(maxlen=self.bptt)
         self._states: deque[State] = deque(maxlen=self.bptt)
+        self.rng = rng.child("replay")  # drawn after the weights: their values do not change
+        self.seen = 0  # pairs learned, the same for every agent
+        self.stats = {
+            "x": RunningMoments(agents, in_dim, self.device),
+            "y": RunningMoments(agents, out_dim, self.device),
+        }
+        self.memory = torch.zeros(0)  # the replay ring (A, replay, features), made on the first learn
 
     def shapes(self) -> dict[str, tuple[int, ...]]:
         raise NotImplementedError
@@ -81,9 +117,26 @@ class NeuralPredictor(Predictor):
     def cell(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         raise NotImplementedError
 
+    def forward(self, x: Tensor, state: State) -> tuple[Tensor, State]:
+        """``cell`` on standardised inputs; its output is in standardised target units."""
+        if self.standardise:
+            x = self.stats["x"].scale(x)
+        return self.cell(x, state)
+
     def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         with torch.no_grad():
-            return self.cell(x, state)
+            y, state = self.forward(x, state)
+            if self.seen < self.warmup:
+                return self._tied(y), state
+            return self._unscale(y), state
+
+    def _tied(self, y: Tensor) -> Tensor:
+        """The warm-up prediction: the mean target seen, the same for every input."""
+        mean = self.stats["y"].mean if self.seen > 0 else torch.full_like(self.stats["y"].mean, 0.5)
+        return mean[:, None].expand_as(y)
+
+    def _unscale(self, y: Tensor) -> Tensor:
+        return self.stats["y"].unscale(y) if self.standardise else y
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
         self._inputs.append(x[:, None].clone())  # a copy: the caller may reuse its buffer
@@ -91,13 +144,48 @@ class NeuralPredictor(Predictor):
         with torch.enable_grad():
             h = self._states[0]  # the state bptt - 1 steps before x (state itself when bptt = 1)
             for step in self._inputs:
-                y, h = self.cell(step, h)
-            y = y[:, 0]
-            loss = 0.5 * ((y - target) ** 2).mean(-1).sum()  # sum over agents: independent grads
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.optimizer.step()
-        return mean_abs_error(y.detach(), target), detach_state(squeeze_state(h))
+                y, h = self.forward(step, h)
+            with torch.no_grad():  # the prediction before this pair counts in the statistics
+                prediction = (self._tied(y) if self.seen < self.warmup else self._unscale(y)).detach()
+            self.stats["x"].add(x)
+            self.stats["y"].add(target)
+            self._step(y, target[:, None])
+        self._remember(x, target, state)
+        if self.replay > 0 and self.replay_updates > 0:
+            self._replay()
+        self.seen += 1
+        return mean_abs_error(prediction[:, 0], target), detach_state(squeeze_state(h))
+
+    def _step(self, y: Tensor, target: Tensor) -> None:
+        """One optimizer step on half the mean squared error of ``y (A, B, D_out)``."""
+        if self.standardise:
+            target = self.stats["y"].scale(target)
+        loss = 0.5 * ((y - target) ** 2).mean((1, 2)).sum()  # sum over agents: independent grads
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+
+    def _remember(self, x: Tensor, target: Tensor, state: State) -> None:
+        """Writes the pair and the state it was seen in into the replay ring ``(A, replay, F)``."""
+        if self.replay == 0:
+            return
+        row = torch.cat([x, target, *_parts(detach_state(state))], dim=-1)
+        if self.memory.numel() == 0:
+            self.memory = row.new_zeros(row.shape[0], self.replay, row.shape[1])
+        self.memory[:, self.seen % self.replay] = row
+
+    def _replay(self) -> None:
+        """``replay_updates`` optimizer steps on pairs drawn from the ring (one draw for all)."""
+        kept = min(self.seen + 1, self.replay)
+        draws = self.rng.bits((self.replay_updates, self.replay_batch)) % kept  # (A, U, B)
+        agent = torch.arange(self.agents, device=self.device)[:, None]
+        for index in draws.unbind(1):
+            batch = self.memory[agent, index]  # (A, B, F)
+            x, target = batch[..., : self.in_dim], batch[..., self.in_dim : self.in_dim + self.out_dim]
+            state = _from_parts(batch[..., self.in_dim + self.out_dim :], self.initial_state(1))
+            with torch.enable_grad():
+                y, _ = self.forward(x, state)
+                self._step(y, target)
 
     def state_dict(self) -> dict:
         return {
@@ -105,6 +193,10 @@ class NeuralPredictor(Predictor):
             "optimizer": copy.deepcopy(self.optimizer.state_dict()),  # a snapshot, not live buffers
             "inputs": [x.clone() for x in self._inputs],
             "states": [detach_state(s) for s in self._states],
+            "seen": self.seen,
+            "stats": {k: v.state_dict() for k, v in self.stats.items()},
+            "memory": self.memory.clone(),
+            "rng": {**self.rng.state_dict(), "key": self.rng._key.clone()},  # the stream itself too
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -114,6 +206,52 @@ class NeuralPredictor(Predictor):
         self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
         self._inputs = deque((x.clone() for x in state.get("inputs", [])), maxlen=self.bptt)
         self._states = deque((detach_state(s) for s in state.get("states", [])), maxlen=self.bptt)
+        self.seen = state.get("seen", 0)
+        for key, moments in state.get("stats", {}).items():
+            self.stats[key].load_state_dict(moments)
+        self.memory = state.get("memory", torch.zeros(0)).clone()
+        stream = state.get("rng", {"counter": 0})
+        self.rng.load_state_dict(stream)
+        if "key" in stream:
+            self.rng._key = stream["key"].clone()
+
+
+class RunningMoments:
+    """Running mean and variance of a stream ``(A, D)``, per agent and feature (Welford)."""
+
+    floor = 1e-4  # smallest standard deviation used: a constant feature is centred, not blown up
+
+    def __init__(self, agents: int, features: int, device: torch.device) -> None:
+        self.count = 0
+        self.mean = torch.zeros(agents, features, device=device)
+        self.m2 = torch.zeros(agents, features, device=device)
+        self.std = torch.ones(agents, features, device=device)
+
+    def add(self, value: Tensor) -> None:
+        self.count += 1
+        delta = value.detach() - self.mean
+        self.mean = self.mean + delta / self.count
+        self.m2 = self.m2 + delta * (value.detach() - self.mean)
+        self._update_std()
+
+    def _update_std(self) -> None:
+        """The population standard deviation (1 before any value), kept for every use."""
+        if self.count > 0:
+            self.std = torch.sqrt(self.m2 / self.count).clamp_min(self.floor)
+
+    def scale(self, value: Tensor) -> Tensor:
+        """``(value − mean) / std`` for ``value (A, N, D)``."""
+        return (value - self.mean[:, None]) / self.std[:, None]
+
+    def unscale(self, value: Tensor) -> Tensor:
+        return value * self.std[:, None] + self.mean[:, None]
+
+    def state_dict(self) -> dict:
+        return {"count": self.count, "mean": self.mean.clone(), "m2": self.m2.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.count, self.mean, self.m2 = state["count"], state["mean"].clone(), state["m2"].clone()
+        self._update_std()
 
 
 class MLP(NeuralPredictor):
@@ -141,3 +279,19 @@ class MLP(NeuralPredictor):
         for i in range(self.layers):
             x = torch.tanh(linear(x, p[f"weight_{i}"], p[f"bias_{i}"]))
         return linear(x, p["weight_out"], p["bias_out"]), None
+
+
+def _parts(state: State) -> list[Tensor]:
+    """A state as a list of ``(A, H)`` tensors: none, one, or the tuple's."""
+    if state is None:
+        return []
+    return list(state) if isinstance(state, tuple) else [state]
+
+
+def _from_parts(flat: Tensor, like: State) -> State:
+    """The inverse of :func:`_parts` on ``flat (A, B, n·H)``, shaped as the state ``like``."""
+    if like is None:
+        return None
+    if isinstance(like, tuple):
+        return tuple(flat.chunk(len(like), -1))
+    return flat
