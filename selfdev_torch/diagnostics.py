@@ -73,9 +73,7 @@ def predicted_rewards(agent: Agent, devices: Devices, states: Devices, commands:
         _, advanced = devices.m.predict(agent.sm_previous[:, None], states.m)
         states = states._replace(m=squeeze_state(advanced))
     with torch.no_grad():
-        return agent.actuation.anticipate(
-            commands, agent.s, agent.motiv, devices, states, agent.motivation.reward
-        )
+        return agent.actuation.anticipate(commands, agent.s, agent.motiv, devices, states)
 
 
 class Tee(Predictor):
@@ -132,7 +130,7 @@ def probe_run(cfg: DictConfig, steps: int, every: int, probe_cfg: DictConfig | N
             raise ConfigError(f"probe {error.key}", error.message) from None
         tees = Devices(*(Tee(d, p) for d, p in zip(agent.predictors, made, strict=True)))
         agent.predictors = tees
-    simulation = Simulation(agent, env, cfg.seed)
+    simulation = Simulation(agent, env)
     stream = AgentRNG.for_population(cfg.seed, agent.agents, agent.device).child("diagnostics")
     rows: dict[str, list] = {"steps": [], "commands": [], "true": [], "driver": [], "probe": []}
     for t in range(steps):

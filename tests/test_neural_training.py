@@ -143,7 +143,7 @@ def test_true_reward_of_the_chosen_command_is_the_reward_that_followed():
     """The copy's outcome for the command the agent then takes is what really happens."""
     cfg = compose_config(["experiment=light_stability", "agents=3", "seed=40", "steps=30"])
     agent, env, _ = build(cfg)
-    simulation = Simulation(agent, env, cfg.seed)
+    simulation = Simulation(agent, env)
     for _ in range(12):
         simulation.step()
     commands = agent.actuation.generator.generate(agent.agents, agent.rng)

@@ -285,7 +285,7 @@ def _parts(state: State) -> list[Tensor]:
     """A state as a list of ``(A, H)`` tensors: none, one, or the tuple's."""
     if state is None:
         return []
-    return list(state) if isinstance(state, tuple) else [state]
+    return [part for part in state if isinstance(part, Tensor)] if isinstance(state, tuple) else [state]
 
 
 def _from_parts(flat: Tensor, like: State) -> State:
