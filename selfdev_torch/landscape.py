@@ -8,15 +8,16 @@ report (``scripts/robustness.py``) summarises them with :func:`explain`.
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
+from selfdev_torch.actuation import clip_to_reach
 from selfdev_torch.analysis import Scene
 from selfdev_torch.config import compose_config
+from selfdev_torch.diagnostics import predicted_rewards, true_rewards
 from selfdev_torch.outputs import Recorder
 from selfdev_torch.robustness import at_limit
 from selfdev_torch.run import Simulation, build
@@ -49,9 +50,10 @@ def landscapes(
 ) -> tuple[dict[str, np.ndarray], list[Landscape]]:
     """Runs one agent (seed ``seed``) of ``preset`` and records :class:`Landscape` at ``probe`` steps.
 
-    The true reward of a candidate is found by stepping copies of the environment, Πs and the
-    motivation with it, so the run itself is untouched (the grid generator draws no random
-    numbers). Horizon 1 only: the anticipated reward is then one evaluation of eq 11.
+    The true reward of a candidate is :func:`selfdev_torch.diagnostics.true_rewards`: copies of
+    the environment and the motivation step with it, so the run itself is untouched (the grid
+    generator draws no random numbers). Horizon 1 only: the anticipated reward is then one
+    evaluation of eq 11.
     """
     cfg = compose_config([f"experiment={preset}", "agents=1", f"steps={steps}", f"seed={seed}", *overrides])
     agent, env, device = build(cfg)
@@ -70,18 +72,10 @@ def _landscape(agent: Any, env: Any, step: int, radius: float, scene: Scene) -> 
     actuation = agent.actuation
     commands = actuation.generator.generate(1, agent.rng)
     if actuation.reachable:
-        low, high = agent.normalisation.reach(agent.s)
-        commands = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
-    predicted = actuation.anticipate(commands, agent.s, agent.motiv, agent.predictors, agent.states)[0]
+        commands, _ = clip_to_reach(commands, *agent.normalisation.reach(agent.s))
+    predicted = predicted_rewards(agent, agent.predictors, agent.states, commands)[0]
+    true = true_rewards(agent, env, commands)[0].cpu().numpy()
     in_units = agent.normalisation.motor_units(commands[0])
-    true = []
-    for n in range(commands.shape[1]):
-        world = copy.deepcopy(env)
-        s_next = agent.normalisation.sensory(world.step(in_units[n : n + 1])[0])
-        sm = torch.cat([commands[:, n], agent.s], -1)
-        error, _ = copy.deepcopy(agent.predictors.s).learn(sm, s_next, agent.states.s)
-        motiv = copy.deepcopy(agent.motivation).update(sm, s_next, error)
-        true.append(float(agent.motivation.reward(motiv, agent.motiv)[0]))
     best = predicted.max()
     memory = getattr(agent.predictors.motiv, "inputs", None)
     memory_near = commands_near = 0
@@ -103,7 +97,7 @@ def _landscape(agent: Any, env: Any, step: int, radius: float, scene: Scene) -> 
         (float(head[0]), float(head[1])),
         in_units.cpu().numpy(),
         predicted.cpu().numpy(),
-        np.array(true),
+        true,
         int(predicted.argmax()),
         int((predicted >= best - actuation.tie_tolerance).sum()),
         memory_near,

@@ -130,7 +130,7 @@ def explanation(where: dict[str, Any], before: dict[str, Any], after: dict[str, 
         )
     else:
         verdict = (
-            "so pushing was mostly a misprediction: moving along or away from the limit would have "
+            "pushing was mostly a misprediction: moving along or away from the limit would have "
             "brought more, but the devices rated the push highest."
         )
     if a["at_limit"]:
@@ -146,7 +146,8 @@ def explanation(where: dict[str, Any], before: dict[str, Any], after: dict[str, 
             f"{where['preset']}, seed {where['seed']} run alone (agent {where['agent']} of the population "
             f"above), with `{where['overrides']}` (before) and with the defaults (after). At {probed}, "
             "each of the 49 candidates got the reward the devices anticipate and the reward the command "
-            "would really bring: copies of the environment, Πs and the motivation stepped with it "
+            "would really bring: copies of the environment and the motivation stepped with it, P from "
+            "the error Πs would make on the outcome "
             "(`selfdev_torch.landscape`).",
             "",
             f"- **Before**, the head was at a limit on {b['at_limit']} of the {b['probed']} probed "
