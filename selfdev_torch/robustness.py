@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from selfdev_torch.analysis import Scene, correlation, find_maxima, rolling_correlation
+from selfdev_torch.analysis import Scene, correlation, find_maxima, jsonable, rolling_correlation
 from selfdev_torch.config import compose_config
 from selfdev_torch.outputs import Recorder
 from selfdev_torch.run import Simulation, build
@@ -295,19 +295,12 @@ EVALUATORS = {
 
 
 def _jsonable(value: Any) -> Any:
+    """:func:`analysis.jsonable`, also for lists of unequal lengths (the per-agent event lists)."""
     if isinstance(value, dict):
         return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
     if isinstance(value, list | tuple):
         return [_jsonable(v) for v in value]
-    if isinstance(value, bool | np.bool_):
-        return bool(value)
-    if isinstance(value, int | np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        return None if not np.isfinite(value) else float(f"{float(value):.4g}")
-    return value
+    return jsonable(value)
 
 
 # ---------------------------------------------------------------------------------------------
