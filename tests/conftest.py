@@ -6,6 +6,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
@@ -27,3 +28,23 @@ def compose_config(*overrides: str, steps: int = 20, agents: int = 2) -> DictCon
 def make_cfg() -> Callable[..., DictConfig]:
     """``make_cfg("predictor=elman", steps=50, agents=1)``: a small real config."""
     return compose_config
+
+
+def _single_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture
+def one_thread():
+    """One CPU thread, restored after: fastest for the tiny per-step tensors (the app's default
+    ``threads: 1``) and steady on a busy 2-core machine, where extra threads only contend."""
+    yield from _single_thread()
+
+
+@pytest.fixture(scope="module")
+def one_thread_module():
+    """``one_thread`` for a whole module (its module-scoped fixtures run on one thread too)."""
+    yield from _single_thread()

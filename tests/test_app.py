@@ -50,13 +50,7 @@ def options(group: str) -> list[str]:
 OPTIONS = [(group, option) for group in GROUPS for option in options(group)]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny tensors: extra intra-op threads only contend (runs 10x slower on a busy 2-core box)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread_module")
 
 
 def load_trajectory(path: Path) -> dict[str, np.ndarray]:

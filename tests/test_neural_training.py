@@ -29,12 +29,7 @@ from selfdev_torch.types import ConfigError
 IN_DIM = 6
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def make(cls, out_dim: int, agents: int = 2, seed: int = 0, **kwargs):

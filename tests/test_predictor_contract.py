@@ -67,12 +67,7 @@ CASES.update(  # the neural base's training past its warm-up: moments, replay ri
 )
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def build(name: str, out_dim: int, seed: int = 0, agents: int = 1):

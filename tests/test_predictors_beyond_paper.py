@@ -43,14 +43,7 @@ CPU = torch.device("cpu")
 CONF = Path(__file__).resolve().parent.parent / "conf"
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One CPU thread: fastest for these tiny tensors (the app's default ``threads: 1``) and
-    steady on a busy machine; ``run.build`` also sets the count from the config. Restored after."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def build(cls, out_dim: int, seed: int = 0, agents: int = 1, **kwargs):
