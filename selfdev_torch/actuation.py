@@ -127,14 +127,23 @@ class Actuation:
         ``Motiv^ ← Πmotiv(SM)``, ``SM ← [M̂, Ŝ]``, each recurrent state carried along the
         rollout. Predictions are clipped to ``[0, 1]``, the range of the normalised variables.
         ``r_inc`` compares each predicted Motiv with the one before it, the first with ``Motiv(t)``.
+
+        ``commands``: ``(A, N, 2)``, each candidate's first command, the later ones Πm's
+        predictions (the paper); or ``(A, N, T, 2)``, planned sequences whose command ``j``
+        takes the place of Πm's prediction at step ``j`` (:class:`CEM` with ``plan: sequence``).
         """
-        x = torch.cat([commands, sensory[:, None, :].expand(-1, commands.shape[1], -1)], dim=-1)
-        previous = motiv[:, None, :].expand(-1, commands.shape[1], -1)
+        planned = commands if commands.dim() == 4 else None
+        first = commands if planned is None else commands[:, :, 0]
+        x = torch.cat([first, sensory[:, None, :].expand(-1, first.shape[1], -1)], dim=-1)
+        previous = motiv[:, None, :].expand(-1, first.shape[1], -1)
         state_m, state_s, state_motiv = states
-        total = torch.zeros(commands.shape[:2], device=commands.device)
-        for _ in range(self.horizon):
+        total = torch.zeros(first.shape[:2], device=first.device)
+        for step in range(self.horizon):
             s_hat, state_s = _predict(predictors.s, x, state_s)
-            m_hat, state_m = _predict(predictors.m, x, state_m)
+            if planned is None:
+                m_hat, state_m = _predict(predictors.m, x, state_m)
+            else:  # the plan's next command (the last step's is never used)
+                m_hat = planned[:, :, min(step + 1, planned.shape[2] - 1)]
             motiv_hat, state_motiv = _predict(predictors.motiv, x, state_motiv)
             total = total + self.reward(motiv_hat, previous)
             previous = motiv_hat
@@ -159,6 +168,136 @@ class Actuation:
             explore = rng.uniform(()) < self.epsilon
             choice = torch.where(explore, lottery.argmax(-1), choice)
         return choice
+
+
+class CEM(Actuation):
+    """The cross-entropy method (Rubinstein & Davidson 1999) in place of one fixed set of
+    candidates: the planner of mbrl-lib's ``CEMOptimizer`` (CEM_PETS, Chua et al. 2018),
+    batched over agents and candidates.
+
+    Each step, for every agent: a mean and a variance per planned command, starting at the
+    middle of the motor range and ``initial_std``; ``iterations`` times, ``candidates``
+    commands are drawn from the normal truncated at two standard deviations, its variance
+    narrowed so that those two stay within the motor range ``[0, 1]`` (mbrl-lib's rule);
+    each is clipped to the head's reach (``reachable``), scored by eq 15
+    (:meth:`Actuation.anticipate`), and the ``elites`` best set the next mean and variance,
+    ``momentum`` of the old ones kept (mbrl-lib's ``alpha``). The command executed is the best
+    drawn over all iterations, and its anticipated reward is ``R``; ties go to the earliest
+    drawn, a random command, so untrained predictors still explore. Nothing carries over from
+    one step to the next (no warm start).
+
+    Args:
+        candidates: commands drawn per iteration (mbrl-lib's ``population_size``).
+        horizon: T of eq 15.
+        elites: the best drawn that refit the distribution (``1 <= elites <= candidates``).
+        iterations: refits per step; ``candidates * iterations`` anticipations per step.
+        initial_std: the first standard deviation, in units of the motor range (mbrl-lib's
+            initial variance ``(upper − lower)² / 16`` is 0.25).
+        momentum: share of the old mean and variance kept at each refit, in ``[0, 1)``.
+        plan: what the candidates are. ``first`` (the paper's eq 15): only the command
+            executed now; the T − 1 anticipated commands after it are Πm's predictions, as
+            with the grid. ``sequence`` (mbrl-lib's trajectory optimisation): T commands, the
+            planned ones taking Πm's place in the rollout; only the first is executed and the
+            plan is made anew next step. The two are the same at T = 1.
+        reachable: clip the command executed now to the head's reach (as the grid's); the
+            planned later commands stay within the motor range.
+        reward: the :class:`Reward` of eq 11.
+    """
+
+    PLANS = ("first", "sequence")
+
+    def __init__(
+        self,
+        candidates: int,
+        horizon: int,
+        elites: int,
+        iterations: int,
+        initial_std: float = 0.25,
+        momentum: float = 0.1,
+        plan: str = "first",
+        reachable: bool = True,
+        *,
+        reward: Reward,
+    ) -> None:
+        super().__init__(candidates, horizon, RandomCandidates, 0.0, 0.0, reachable, reward=reward)
+        self.elites = checks.integer("elites", elites, 1)
+        if self.elites > self.candidates:
+            raise ConfigError("elites", f"must be an integer in [1, candidates={candidates}], got {elites}")
+        self.iterations = checks.integer("iterations", iterations, 1)
+        self.initial_std = checks.number("initial_std", initial_std, 0.0, open_low=True)
+        self.momentum = checks.number("momentum", momentum, 0.0, 1.0)
+        if self.momentum == 1.0:
+            raise ConfigError(
+                "momentum", "must be a number in [0.0, 1.0), got 1.0 (nothing would be learned)"
+            )
+        self.plan = checks.choice("plan", plan, self.PLANS)
+
+    def act(
+        self,
+        sensory: Tensor,
+        motiv: Tensor,
+        predictors: Devices,
+        states: Devices,
+        rng: AgentRNG,
+        bounds: tuple[Tensor, Tensor] | None = None,
+    ) -> tuple[Tensor, Tensor]:
+        """As :meth:`Actuation.act`: normalised ``M(t) (A, 2)`` and its ``R (A,)``."""
+        plan, value = self.optimise(sensory, motiv, predictors, states, rng, bounds)
+        return plan[:, 0], value
+
+    def optimise(
+        self,
+        sensory: Tensor,
+        motiv: Tensor,
+        predictors: Devices,
+        states: Devices,
+        rng: AgentRNG,
+        bounds: tuple[Tensor, Tensor] | None = None,
+    ) -> tuple[Tensor, Tensor]:
+        """The best plan drawn ``(A, L, 2)`` (``L``: 1, or T with ``plan: sequence``) and its
+        anticipated reward ``(A,)``."""
+        agents, length = sensory.shape[0], self.horizon if self.plan == "sequence" else 1
+        mean = torch.full((agents, length, 2), 0.5, device=sensory.device)
+        var = torch.full_like(mean, self.initial_std**2)
+        best = mean.clone()
+        best_value = torch.full((agents,), -torch.inf, device=sensory.device)
+        agent = torch.arange(agents, device=sensory.device)
+        invalid = torch.zeros(agents, dtype=torch.bool, device=sensory.device)
+        for _ in range(self.iterations):
+            drawn = self._draw(mean, var, rng)  # (A, N, L, 2)
+            if self.reachable and bounds is not None:
+                drawn[:, :, 0] = torch.minimum(
+                    torch.maximum(drawn[:, :, 0], bounds[0][:, None]), bounds[1][:, None]
+                )
+            values = self.anticipate(
+                drawn if self.plan == "sequence" else drawn[:, :, 0], sensory, motiv, predictors, states
+            )
+            # a stable order: ties go to the earliest drawn, the same in a population as alone
+            order = values.argsort(dim=-1, descending=True, stable=True)[:, : self.elites]
+            elite = drawn[agent[:, None], order]  # (A, E, L, 2)
+            mean = self.momentum * mean + (1.0 - self.momentum) * elite.mean(1)
+            var = self.momentum * var + (1.0 - self.momentum) * elite.var(1, unbiased=False)
+            top = values[agent, order[:, 0]]
+            better = top > best_value
+            best = torch.where(better[:, None, None], elite[:, 0], best)
+            best_value = torch.where(better, top, best_value)
+            invalid |= values.isnan().any(-1)
+        # a NaN anticipated anywhere is reported, not planned around (the recorder stops the run)
+        return best, best_value.masked_fill(invalid, torch.nan)
+
+    def _draw(self, mean: Tensor, var: Tensor, rng: AgentRNG) -> Tensor:
+        """``candidates`` draws ``(A, N, L, 2)`` from the normal of ``mean``, ``var (A, L, 2)``
+        truncated at two standard deviations, the variance narrowed so that they stay within
+        ``[0, 1]`` (mbrl-lib's rule). Drawn by the inverse CDF: one uniform number per value,
+        so each agent's stream advances the same whatever the others draw."""
+        var = torch.minimum(var, torch.minimum(mean / 2, (1.0 - mean) / 2).square())
+        u = rng.uniform((self.candidates, *mean.shape[1:]))
+        low = _TWO_SIGMA_CDF
+        z = torch.special.ndtri(low + (1.0 - 2.0 * low) * u)
+        return (mean[:, None] + var.sqrt()[:, None] * z).clamp(0.0, 1.0)  # clamp: float rounding
+
+
+_TWO_SIGMA_CDF = 0.5 * math.erfc(2.0 / math.sqrt(2.0))  # Φ(−2)
 
 
 def clip_to_reach(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, Tensor]:

@@ -1,0 +1,16 @@
+# The cross-entropy method (mbrl-lib's CEMOptimizer) instead of a fixed grid (section 2.5's
+# "techniques taken from the reinforcement learning literature"); see actuation.CEM.
+_target_: selfdev_torch.actuation.CEM
+candidates: 16        # commands drawn per iteration (mbrl-lib's population_size)
+elites: 4             # the best drawn that refit the mean and variance (mbrl-lib: elite_ratio 0.1 of 500)
+iterations: 3         # refits per step: 16 x 3 = 48 anticipations a step, the grid's 49 (the same budget)
+initial_std: 0.25     # first standard deviation, in units of the motor range: 1.5 deg of +-3 (mbrl-lib's
+                      # initial variance (upper - lower)^2 / 16)
+momentum: 0.1         # share of the old mean and variance kept at each refit (mbrl-lib's alpha, PETS 0.1)
+plan: first           # first: only the command executed now is searched; the T - 1 anticipated commands
+                      # after it are Πm's predictions, as in the paper's eq 15 and the grid.
+                      # sequence: T commands are searched, the planned ones replacing Πm's predictions in
+                      # the rollout (mbrl-lib's trajectory optimisation); only the first is executed and the
+                      # plan is made anew each step. The two are the same at horizon 1.
+horizon: 1            # T of eq 15: anticipated steps
+reachable: true       # clip the command executed now to the head's reach, as the grid does
