@@ -69,11 +69,17 @@ def predicted_rewards(agent: Agent, devices: Devices, states: Devices, commands:
     ``states`` are the devices' states after ``SM(t−1)``; Πm's is advanced over it first, as
     :meth:`Agent.act` does.
     """
-    if agent.sm_previous is not None:
-        _, advanced = devices.m.predict(agent.sm_previous[:, None], states.m)
-        states = states._replace(m=squeeze_state(advanced))
+    states = advanced_states(agent, devices, states)
     with torch.no_grad():
         return agent.actuation.anticipate(commands, agent.s, agent.motiv, devices, states)
+
+
+def advanced_states(agent: Agent, devices: Devices, states: Devices) -> Devices:
+    """``states`` with Πm's advanced over ``SM(t−1)``, as :meth:`Agent.act` does before it plans."""
+    if agent.sm_previous is None:
+        return states
+    _, advanced = devices.m.predict(agent.sm_previous[:, None], states.m)
+    return states._replace(m=squeeze_state(advanced))
 
 
 class Tee(Predictor):

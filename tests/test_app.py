@@ -161,7 +161,7 @@ def test_same_seed_same_trajectory(predictor, tmp_path, make_cfg):
 ELMAN = "predictor=elman predictor.replay_updates=2 predictor.replay_batch=8 predictor.warmup=50"
 
 
-@pytest.mark.parametrize("override", ["predictor=prototype", ELMAN, "actuation=random"])
+@pytest.mark.parametrize("override", ["predictor=prototype", ELMAN, "actuation=random", "actuation=cem"])
 def test_population_equals_agents_alone(override, tmp_path, make_cfg):
     seed, steps, overrides = 7, 200, override.split()
     population = run_to(tmp_path / "all", make_cfg(*overrides, f"seed={seed}", steps=steps, agents=3))
@@ -220,6 +220,7 @@ BAD = {
     "device=cuda": "device",
     "actuation.candidates=24": "actuation.candidates",
     "actuation.horizon=0": "actuation.horizon",
+    "actuation=cem actuation.elites=17": "actuation.elites",
     "-m steps=5,-1": "steps",
 }
 HAS_CUDA = torch.cuda.is_available()
