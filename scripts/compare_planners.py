@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{preset}: " + ", ".join(f"{n} {by[n]['ms_per_step']:.1f} ms/step" for n in by), flush=True)
     cem = compose_config(["actuation=cem"]).actuation
     meta = {
-        "command": "python scripts/compare_planners.py " + " ".join(shlex.quote(a) for a in argv),
+        "command": " ".join(["python scripts/compare_planners.py", *(shlex.quote(a) for a in argv)]),
         "agents": args.agents,
         "seed": args.seed,
         "every": args.every,
