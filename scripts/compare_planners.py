@@ -57,10 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     if error:
         print(f"compare_planners.py: error: {error}", file=sys.stderr)
         return 2
-    torch.set_num_threads(1)
     if args.from_json:
         report = json.loads(args.from_json.read_text())
         return write(args.out, report["meta"], report["results"])
+    torch.set_num_threads(1)
     results = {}
     for preset in args.presets:
         results[preset] = planners.compare(preset, args.steps, args.agents, args.seed, args.every)

@@ -3,6 +3,7 @@ a subprocess, and (slow) docs/planners.json reproduced."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -44,23 +45,25 @@ def script(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 def test_the_script_writes_the_report_and_redraws_it(tmp_path):
     out = tmp_path / "out"
-    args = ("--agents", "2", "--steps", "120", "--every", "40", "--presets", "head_stability")
+    args = ("--agents", "2", "--steps", "100", "--every", "40", "--presets", "head_stability")
     done = script(*args, "--out", str(out), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     report = json.loads((out / "planners.json").read_text())
     result = report["results"]["head_stability"]
     assert set(result) == {"grid", "cem"}
     for planner in result.values():
-        assert planner["agents"] == 2 and planner["steps"] == 120 and planner["scores"]["probes"] == 3
+        assert planner["agents"] == 2 and planner["steps"] == 100 and planner["scores"]["probes"] == 3
         assert planner["ms_per_step"] > 0
         assert set(planner["checks"]) == {"stops_near_start"}
         assert set(planner["claims"]) == {"fig06_head_stability_rapid", "fig07_stops_near_start"}
     text = (out / "planners.md").read_text()
-    assert "| head_stability | 120 | `stops_near_start` (target ≥ 90%) |" in text
+    assert "| head_stability | 100 | `stops_near_start` (target ≥ 90%) |" in text
     assert text.count("| head_stability | grid |") == 1 and text.count("| head_stability | cem |") == 1
     # redrawn from its JSON, the same document
-    again = script("--from-json", str(out / "planners.json"), "--out", str(tmp_path / "again"), cwd=tmp_path)
-    assert again.returncode == 0, again.stderr
+    assert (
+        compare_planners().main(["--from-json", str(out / "planners.json"), "--out", str(tmp_path / "again")])
+        == 0
+    )
     assert (tmp_path / "again" / "planners.md").read_text() == text
     assert sorted(p.name for p in out.iterdir()) == ["planners.json", "planners.md"]  # no temporaries
 
@@ -73,11 +76,20 @@ def test_the_script_writes_the_report_and_redraws_it(tmp_path):
         (("--from-json", "nothing.json"), "--from-json"),
     ],
 )
-def test_bad_arguments_are_one_line_and_write_nothing(args, says, tmp_path):
-    done = script(*args, "--out", str(tmp_path / "out"), cwd=tmp_path)
-    assert done.returncode == 2
-    assert len(done.stderr.splitlines()) == 1 and says in done.stderr
+def test_bad_arguments_are_one_line_and_write_nothing(args, says, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert compare_planners().main([*args, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and says in err
     assert not list(tmp_path.iterdir())
+
+
+def compare_planners():
+    """scripts/compare_planners.py as a module (its main takes argv)."""
+    spec = importlib.util.spec_from_file_location("compare_planners", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 REPORT = ROOT / "docs" / "planners.json"
