@@ -184,7 +184,8 @@ class CEM(Actuation):
     ``momentum`` of the old ones kept (mbrl-lib's ``alpha``). The command executed is the best
     drawn over all iterations, and its anticipated reward is ``R``; ties go to the earliest
     drawn, a random command, so untrained predictors still explore. Nothing carries over from
-    one step to the next (no warm start).
+    one step to the next (no warm start). Unlike the grid, no draw is exactly "no move", so a
+    head that would rather keep still keeps making small moves (docs/planners.md).
 
     Args:
         candidates: commands drawn per iteration (mbrl-lib's ``population_size``).
@@ -192,7 +193,8 @@ class CEM(Actuation):
         elites: the best drawn that refit the distribution (``1 <= elites <= candidates``).
         iterations: refits per step; ``candidates * iterations`` anticipations per step.
         initial_std: the first standard deviation, in units of the motor range (mbrl-lib's
-            initial variance ``(upper − lower)² / 16`` is 0.25).
+            initial variance ``(upper − lower)² / 16`` is 0.25; larger values are narrowed to
+            0.25 at the middle of the range by the rule above).
         momentum: share of the old mean and variance kept at each refit, in ``[0, 1)``.
         plan: what the candidates are. ``first`` (the paper's eq 15): only the command
             executed now; the T − 1 anticipated commands after it are Πm's predictions, as
@@ -219,6 +221,7 @@ class CEM(Actuation):
         *,
         reward: Reward,
     ) -> None:
+        # the generator is the one diagnostics score candidates with (it never plans here)
         super().__init__(candidates, horizon, RandomCandidates, 0.0, 0.0, reachable, reward=reward)
         self.elites = checks.integer("elites", elites, 1)
         if self.elites > self.candidates:
