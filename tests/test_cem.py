@@ -14,7 +14,7 @@ from selfdev_torch.config import compose_config
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.reward import Reward
 from selfdev_torch.rng import AgentRNG
-from selfdev_torch.run import build
+from selfdev_torch.run import Simulation, build
 from selfdev_torch.types import ConfigError
 
 P_ONLY = Reward(alpha=[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], functions=["max"] * 6)
@@ -198,9 +198,19 @@ def test_bad_settings_are_one_line_config_errors(kwargs, key, allowed):
     assert len(str(info.value).splitlines()) == 1
 
 
-def test_the_app_builds_it_and_names_a_bad_key():
-    agent, _, _ = build(compose_config(["actuation=cem", "actuation.horizon=2", "actuation.plan=sequence"]))
-    assert isinstance(agent.actuation, CEM) and agent.actuation.plan == "sequence"
+@pytest.mark.parametrize("plan", CEM.PLANS)
+def test_the_closed_loop_runs_with_a_horizon_of_two(plan):
+    agent, env, _ = build(compose_config(["actuation=cem", "actuation.horizon=2", f"actuation.plan={plan}"]))
+    assert isinstance(agent.actuation, CEM) and agent.actuation.plan == plan
+    simulation = Simulation(agent, env)
+    rows = [simulation.step() for _ in range(30)]
+    reward = torch.stack([row["reward"] for row in rows])
+    assert bool(torch.isfinite(reward).all()) and float(reward.max()) > 0.0
+    moves = torch.stack([row["m_dpan"] for row in rows])
+    assert bool((moves.abs() <= 3.0 + 1e-6).all())  # within the motor range of +-3 deg
+
+
+def test_the_app_names_a_bad_key():
     with pytest.raises(ConfigError) as info:
         build(compose_config(["actuation=cem", "actuation.elites=17"]))
     assert info.value.key == "actuation.elites"
