@@ -42,21 +42,22 @@ class Agent:
         rng: AgentRNG,
     ) -> None:
         self.agents, self.device = rng.agents, rng.device
-        self.predictors = build_devices(predictors, rng)
+        out_dims = OUT_DIMS._replace(motiv=len(motivation.variables))
+        self.predictors = build_devices(predictors, rng, out_dims=out_dims)
         self.motivation, self.actuation = motivation, actuation
         self.normalisation = Normalisation(motor_ranges, sensory_ranges, self.device)
         self.root_rng = rng  # the population's streams: the environment takes its child too
         self.rng = rng.child("actuation")
         # the loop's variables, normalised; reset() starts them from S(0)
         self.s = torch.zeros(self.agents, DIM_S, device=self.device)  # S(t)
-        self.motiv = torch.zeros(self.agents, DIM_MOTIV, device=self.device)  # Motiv(t)
+        self.motiv = torch.zeros(self.agents, len(motivation.variables), device=self.device)  # Motiv(t)
         self.sm = torch.zeros(self.agents, DIM_SM, device=self.device)  # SM(t) = [M(t), S(t)], set by act
         self.sm_previous: Tensor | None = None  # SM(t-1); None before the first step
         self.states = Devices(None, None, None)  # recurrent states of Πm, Πs, Πmotiv
-        needs_ensemble = motivation.predictability_from == "disagreement"
-        if needs_ensemble and not hasattr(self.predictors.s, "disagreement"):
+        if motivation.needs_disagreement and not hasattr(self.predictors.s, "disagreement"):
+            key = "predictability_from" if motivation.predictability_from == "disagreement" else "extra"
             message = "'disagreement' needs an ensemble Πs (predictor=ensemble or predictor@predictors.s=...)"
-            raise ConfigError("motivation.predictability_from", message)
+            raise ConfigError(f"motivation.{key}", message)
 
     def disagreement(self) -> dict[str, Tensor]:
         """``disagreement_<device> (A,)`` of each ensemble device, from its last ``learn``."""
@@ -67,7 +68,7 @@ class Agent:
         }
 
     def reset(self, sensory: Tensor) -> Tensor:
-        """Start from ``S(0) (A, 4)``; returns ``Motiv(0) (A, 6)``."""
+        """Start from ``S(0) (A, 4)``; returns ``Motiv(0) (A, 6 + extra)``."""
         self.s = self.normalisation.sensory(sensory)
         self.motiv = self.motivation.reset(self.agents, self.s)
         self.states = Devices(*(p.initial_state(self.agents) for p in self.predictors))
@@ -106,10 +107,9 @@ class Agent:
         """
         s_next = self.normalisation.sensory(sensory)
         error_s, state_s = self.predictors.s.learn(self.sm, s_next, self.states.s)
-        uncertainty = error_s
-        if self.motivation.predictability_from == "disagreement":
-            uncertainty = self.predictors.s.disagreement
-        motiv = self.motivation.update(self.sm, s_next, uncertainty)
+        spread = getattr(self.predictors.s, "disagreement", None)
+        uncertainty = spread if self.motivation.predictability_from == "disagreement" else None
+        motiv = self.motivation.update(self.sm, s_next, error_s, uncertainty, spread)
         error_motiv, state_motiv = self.predictors.motiv.learn(self.sm, motiv, self.states.motiv)
         self.states = self.states._replace(s=state_s, motiv=state_motiv)
         self.s, self.motiv, self.sm_previous = s_next, motiv, self.sm
@@ -177,14 +177,17 @@ class Normalisation:
         return self.motor(-head * span_h), self.motor((1.0 - head) * span_h)
 
 
-OUT_DIMS = Devices(m=DIM_M, s=DIM_S, motiv=DIM_MOTIV)  # Πm predicts M, Πs S, Πmotiv Motiv
+OUT_DIMS = Devices(m=DIM_M, s=DIM_S, motiv=DIM_MOTIV)  # Πm predicts M, Πs S, Πmotiv the paper's Motiv
 
 
-def build_devices(factories: Devices, rng: AgentRNG, names: tuple[str, ...] = DEVICES) -> Devices:
+def build_devices(
+    factories: Devices, rng: AgentRNG, names: tuple[str, ...] = DEVICES, out_dims: Devices = OUT_DIMS
+) -> Devices:
     """Πm, Πs, Πmotiv for ``rng.agents`` agents: ``factory(agents, 6, out_dim, rng, device)``, each
-    on its own child stream ``predictor_<name>``. Devices not in ``names`` are left ``None``."""
+    on its own child stream ``predictor_<name>``. Devices not in ``names`` are left ``None``.
+    ``out_dims``: Πmotiv's is the motivation's number of variables."""
     built: list[Predictor | None] = []
-    for name, factory, out_dim in zip(DEVICES, factories, OUT_DIMS, strict=True):
+    for name, factory, out_dim in zip(DEVICES, factories, out_dims, strict=True):
         if name not in names:
             built.append(None)
             continue

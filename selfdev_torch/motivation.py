@@ -1,4 +1,5 @@
-"""The motivation process: the six variables of eq 7 (paper section 2.3, eqs 4–7).
+"""The motivation process: the six variables of eq 7 (paper section 2.3, eqs 4–7), then the
+variables beyond the paper named in ``extra`` (:mod:`selfdev_torch.curiosity`).
 
 All inputs are normalised by the environment's declared ranges to ``[0, 1]`` (the agent does
 this), so every variable lies in ``[0, 1]``.
@@ -6,11 +7,13 @@ this), so every variable lies in ``[0, 1]``.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+
 import torch
 
-from selfdev_torch import checks
+from selfdev_torch import checks, curiosity
 from selfdev_torch.reward import Reward
-from selfdev_torch.types import DIM_MOTIV, DIM_S, DIM_SM, ConfigError, Tensor
+from selfdev_torch.types import DIM_MOTIV, DIM_S, DIM_SM, MOTIVATION, ConfigError, Tensor
 
 
 def predictability(error: Tensor, scale: float = 1.0) -> Tensor:
@@ -54,7 +57,7 @@ def transition_key(sm_previous: Tensor, sensory: Tensor, bins: int) -> Tensor:
 
 
 class Motivation:
-    """Computes ``Motiv(t) = (P, F, σ_idpan, σ_idtilt, σ_hpan, σ_htilt)`` step by step.
+    """Computes ``Motiv(t) = (P, F, σ_idpan, σ_idtilt, σ_hpan, σ_htilt, *extra)`` step by step.
 
     Holds, per agent, the sliding window of the last ``familiarity_window`` transition keys (for
     F) and of the last ``stability_window`` sensory vectors (for the means ⟨s_i⟩_T of σ, taken
@@ -70,6 +73,10 @@ class Motivation:
         predictability_from: ``error`` (eq 4: Πs's prediction error) or ``disagreement``
             (the spread of an ensemble Πs's members, an estimate of its error that needs no
             outcome; beyond the paper).
+        extra: variables appended after the six (any of ``learning_progress``, ``novelty``,
+            ``disagreement``; :mod:`selfdev_torch.curiosity`); the reward needs one weight and
+            one function per variable.
+        learning_progress: the keys of :class:`~selfdev_torch.curiosity.LearningProgress`.
     """
 
     def __init__(
@@ -81,6 +88,8 @@ class Motivation:
         stability_scale: float = 1.0,
         error_scale: float = 1.0,
         predictability_from: str = "error",
+        extra: Sequence[str] = (),
+        learning_progress: Mapping | None = None,
     ) -> None:
         self.reward = reward
         self.familiarity_window = checks.integer("familiarity_window", familiarity_window, 1)
@@ -93,9 +102,32 @@ class Motivation:
         self.predictability_from = checks.choice(
             "predictability_from", predictability_from, ("error", "disagreement")
         )
+        if isinstance(extra, str) or not isinstance(extra, Sequence):
+            raise ConfigError("extra", f"must be a list of: {', '.join(curiosity.EXTRA)}; got {extra!r}")
+        self.extra = tuple(checks.choice(f"extra[{i}]", name, curiosity.EXTRA) for i, name in enumerate(extra))
+        if len(set(self.extra)) < len(self.extra):
+            raise ConfigError("extra", f"names a variable twice: {list(self.extra)}")
+        self.variables = MOTIVATION + self.extra
+        if tuple(reward.variables) != self.variables:
+            shown = ", ".join(self.variables)
+            raise ConfigError("reward.alpha", f"must hold {len(self.variables)} weights, one per variable: {shown}")
+        self.progress = None
+        if "learning_progress" in self.extra:
+            try:
+                self.progress = curiosity.LearningProgress(**dict(learning_progress or {}))
+            except ConfigError as error:
+                raise error.under("learning_progress") from None
+            except TypeError as error:
+                raise ConfigError("learning_progress", f"{error}; allowed keys: regions, split_threshold, window, delay") from None
+
+    @property
+    def needs_disagreement(self) -> bool:
+        """Whether Πs must be an ensemble (its disagreement drives P or a variable)."""
+        return self.predictability_from == "disagreement" or "disagreement" in self.extra
 
     def reset(self, agents: int, sensory: Tensor) -> Tensor:
-        """Empty windows; returns ``Motiv(0) (A, 6)``: P = 0, F = 0, σ = 1 (nothing seen yet)."""
+        """Empty windows; returns ``Motiv(0) (A, 6 + extra)``: P = 0, F = 0, σ = 1 (nothing seen
+        yet), each extra variable 0 (learning progress 0.5, none)."""
         device = sensory.device
         self._keys = torch.full((agents, self.familiarity_window), -1, dtype=torch.int64, device=device)
         self._history = sensory[:, None, :].repeat(1, self.stability_window, 1)  # (A, T, 4)
@@ -103,13 +135,31 @@ class Motivation:
         self._cursor = 1 % self.stability_window
         self._key_cursor = 0
         self.reward.to(device)
-        motiv = torch.ones(agents, DIM_MOTIV, device=device)
+        if self.progress is not None:
+            self.progress.reset(agents, device)
+        motiv = torch.ones(agents, len(self.variables), device=device)
         motiv[:, :2] = 0.0
+        motiv[:, DIM_MOTIV:] = 0.0
+        if self.progress is not None:
+            motiv[:, len(MOTIVATION) + self.extra.index("learning_progress")] = 0.5
         return motiv
 
-    def update(self, sm_previous: Tensor, sensory: Tensor, error_s: Tensor) -> Tensor:
-        """``Motiv(t)`` from ``SM(t−1) (A, 6)``, ``S(t) (A, 4)`` and Πs's error ``(A,)``."""
-        p = predictability(error_s, self.error_scale)
+    def update(
+        self,
+        sm_previous: Tensor,
+        sensory: Tensor,
+        error_s: Tensor,
+        uncertainty: Tensor | None = None,
+        spread: Tensor | None = None,
+    ) -> Tensor:
+        """``Motiv(t)`` from ``SM(t−1) (A, 6)``, ``S(t) (A, 4)`` and Πs's error ``(A,)``.
+
+        ``uncertainty``: the ε of eq 4 when it is not Πs's error (its members' disagreement,
+        with ``predictability_from: disagreement``); ``spread``: an ensemble Πs's disagreement,
+        for the ``disagreement`` variable.
+        """
+        uncertainty = error_s if uncertainty is None else uncertainty
+        p = predictability(uncertainty, self.error_scale)
         key = transition_key(sm_previous, sensory, self.familiarity_bins)
         self._keys[:, self._key_cursor] = key
         self._key_cursor = (self._key_cursor + 1) % self.familiarity_window
@@ -120,7 +170,17 @@ class Motivation:
         self._history[:, self._cursor] = sensory
         self._cursor = (self._cursor + 1) % self.stability_window
         self._filled += 1
-        return torch.cat([p[:, None], f[:, None], sigma], dim=-1)
+        columns = [p[:, None], f[:, None], sigma]
+        for name in self.extra:
+            columns.append(self._extra(name, sm_previous, sensory, error_s, spread)[:, None])
+        return torch.cat(columns, dim=-1)
+
+    def _extra(self, name: str, sm_previous: Tensor, sensory: Tensor, error_s: Tensor, spread) -> Tensor:
+        if name == "novelty":
+            return curiosity.novelty(error_s)
+        if name == "disagreement":
+            return curiosity.disagreement(spread)
+        return self.progress.update(sm_previous, sensory, error_s)  # type: ignore[union-attr]
 
     def state_dict(self) -> dict:
         return {
@@ -129,9 +189,12 @@ class Motivation:
             "filled": self._filled,
             "cursor": self._cursor,
             "key_cursor": self._key_cursor,
+            **({"progress": self.progress.state_dict()} if self.progress is not None else {}),
         }
 
     def load_state_dict(self, state: dict) -> None:
         self._keys, self._history = state["keys"].clone(), state["history"].clone()
         self._filled, self._cursor = state["filled"], state["cursor"]
         self._key_cursor = state["key_cursor"]
+        if self.progress is not None:
+            self.progress.load_state_dict(state["progress"])

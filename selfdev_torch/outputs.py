@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from selfdev_torch.curiosity import EXTRA
 from selfdev_torch.types import MOTIVATION, TRAJECTORY_KEYS, NonFiniteError, Tensor
 
 # TensorBoard tag of each recorded array (means over agents; step = time step)
@@ -28,6 +29,10 @@ TB_TAGS = {
     "sigma_idtilt": "motivation/sigma_idtilt",
     "sigma_hpan": "motivation/sigma_hpan",
     "sigma_htilt": "motivation/sigma_htilt",
+    "learning_progress": "motivation/learning_progress",  # beyond the paper (docs/curiosity.md)
+    "novelty": "motivation/novelty",
+    "disagreement": "motivation/disagreement",
+    "on_distractor": "environment/on_distractor",  # env=noisy_tv
     "reward": "reward/total",
     "h_pan": "head/pan",
     "h_tilt": "head/tilt",
@@ -201,7 +206,8 @@ def _first_nonfinite(rows: np.ndarray) -> tuple[int, int, int] | None:
 
 
 def _nonfinite_error(value: float, step: int, name: str, agent: int) -> NonFiniteError:
-    source = _SOURCE.get(name, "a motivational variable" if name in MOTIVATION else "the environment")
+    variables = MOTIVATION + EXTRA
+    source = _SOURCE.get(name, "a motivational variable" if name in variables else "the environment")
     error = NonFiniteError(f"non-finite value ({value}) in {name} ({source}) at step {step}, agent {agent}")
     error.step = step  # type: ignore[attr-defined]
     return error

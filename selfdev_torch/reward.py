@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import torch
 
 from selfdev_torch import checks
-from selfdev_torch.types import DIM_MOTIV, MOTIVATION, ConfigError, Tensor
+from selfdev_torch.types import MOTIVATION, ConfigError, Tensor
 
 FUNCTIONS = ("max", "inc")
 
@@ -26,10 +26,10 @@ def total_reward(value: Tensor, previous: Tensor, alpha: Tensor, use_inc: Tensor
     """Eq 11: ``R = Σ_i α_i r(motiv_i, t)``.
 
     Args:
-        value: ``Motiv(t) (..., 6)``.
-        previous: ``Motiv(t−1) (..., 6)``, used by the ``r_inc`` variables.
-        alpha: weights ``(6,)``.
-        use_inc: bool ``(6,)``, True where variable ``i`` is rewarded by ``r_inc``.
+        value: ``Motiv(t) (..., V)``, ``V`` variables (the paper's six, then any extra).
+        previous: ``Motiv(t−1) (..., V)``, used by the ``r_inc`` variables.
+        alpha: weights ``(V,)``.
+        use_inc: bool ``(V,)``, True where variable ``i`` is rewarded by ``r_inc``.
     Returns:
         ``(...)``.
     """
@@ -41,28 +41,33 @@ class Reward:
     """The weighted reward of eq 11 with one reward function per motivational variable.
 
     Args:
-        alpha: six weights, in the order ``P, F, σ_idpan, σ_idtilt, σ_hpan, σ_htilt`` (eq 7).
-        functions: six names, ``inc`` (eq 10) or ``max`` (eq 9). The paper uses ``inc`` for
-            predictability and familiarity and ``max`` for the four stabilities.
+        alpha: one weight per variable, in the order ``P, F, σ_idpan, σ_idtilt, σ_hpan, σ_htilt``
+            (eq 7), then the ``extra`` ones.
+        functions: one name per variable, ``inc`` (eq 10) or ``max`` (eq 9). The paper uses
+            ``inc`` for predictability and familiarity and ``max`` for the four stabilities.
+        extra: the variables after the paper's six (the motivation's ``extra``).
     """
 
     def __init__(
         self,
         alpha: Sequence[float],
         functions: Sequence[str] = ("inc", "inc", "max", "max", "max", "max"),
+        extra: Sequence[str] = (),
     ) -> None:
-        weights = checks.numbers("alpha", alpha, DIM_MOTIV, low=0.0)
-        if not isinstance(functions, Sequence) or len(functions) != DIM_MOTIV:
-            raise ConfigError("functions", f"must be a list of {DIM_MOTIV} of: max, inc; got {functions!r}")
+        self.variables = MOTIVATION + tuple(extra)
+        size = len(self.variables)
+        weights = checks.numbers("alpha", alpha, size, low=0.0)
+        if not isinstance(functions, Sequence) or len(functions) != size:
+            raise ConfigError("functions", f"must be a list of {size} of: max, inc; got {functions!r}")
         names = [checks.choice(f"functions[{i}]", f, FUNCTIONS) for i, f in enumerate(functions)]
         self.alpha = torch.tensor(weights)
         self.use_inc = torch.tensor([n == "inc" for n in names])
-        self.names = dict(zip(MOTIVATION, names, strict=True))
+        self.names = dict(zip(self.variables, names, strict=True))
 
     def to(self, device: torch.device) -> Reward:
         self.alpha, self.use_inc = self.alpha.to(device), self.use_inc.to(device)
         return self
 
     def __call__(self, value: Tensor, previous: Tensor) -> Tensor:
-        """``R(Motiv(t))`` of eq 11; ``value``, ``previous`` ``(..., 6)`` → ``(...)``."""
+        """``R(Motiv(t))`` of eq 11; ``value``, ``previous`` ``(..., V)`` → ``(...)``."""
         return total_reward(value, previous, self.alpha, self.use_inc)

@@ -27,7 +27,7 @@ from selfdev_torch.envs.base import Environment
 from selfdev_torch.outputs import Recorder, RowStore, as_markdown, log_hparams, save_json
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.rng import AgentRNG
-from selfdev_torch.types import MOTIVATION, MOTOR, SENSORY, TRAJECTORY_KEYS, ConfigError, NonFiniteError
+from selfdev_torch.types import MOTOR, SENSORY, TRAJECTORY_KEYS, ConfigError, NonFiniteError
 
 
 def resolve_device(value: Any) -> torch.device:
@@ -348,21 +348,22 @@ class Simulation:
 
     @property
     def keys(self) -> tuple[str, ...]:
-        """The trajectory's arrays (docs/architecture.md, "Outputs"), then ``disagreement_*``."""
-        return TRAJECTORY_KEYS + tuple(self.agent.disagreement())
+        """The trajectory's arrays (docs/architecture.md, "Outputs"), then the motivation's extra
+        variables, the environment's extra ground truth and ``disagreement_*``."""
+        extra = self.agent.motivation.extra + tuple(self.env.extra_truth)
+        return TRAJECTORY_KEYS + extra + tuple(self.agent.disagreement())
 
     def reset(self) -> None:
         a = self.agent
         self.sensory = self.env.reset(a.agents, self.rng, a.device)
-        light = self.env.light()
-        self.light = {"light_pan": light[:, 0], "light_tilt": light[:, 1]}
+        self.light = self.env.truth()
         self.motiv = a.reset(self.sensory)
         self.error_s = self.error_motiv = torch.ones(a.agents, device=a.device)  # nothing predicted yet
 
     def state_dict(self) -> dict[str, Any]:
         """The loop's state after a step: agent, environment, streams and the values carried over."""
         loop = {"sensory": self.sensory, "motiv": self.motiv, "error_s": self.error_s}
-        loop.update(error_motiv=self.error_motiv, **self.light)
+        loop.update(error_motiv=self.error_motiv, truth=self.light)
         return {
             "agent": self.agent.state_dict(),
             "env": self.env.state_dict(),
@@ -377,7 +378,7 @@ class Simulation:
         loop = state["loop"]
         self.sensory, self.motiv = loop["sensory"], loop["motiv"]
         self.error_s, self.error_motiv = loop["error_s"], loop["error_motiv"]
-        self.light = {"light_pan": loop["light_pan"], "light_tilt": loop["light_tilt"]}
+        self.light = dict(loop["truth"])
 
     def step(self) -> dict[str, torch.Tensor]:
         """One time step; returns its row of the trajectory (each value ``(A,)``)."""
@@ -385,7 +386,7 @@ class Simulation:
         row = dict(zip(MOTOR, command.unbind(-1), strict=True))
         row.update(zip(SENSORY, self.sensory.unbind(-1), strict=True))
         row.update(self.light)
-        row.update(zip(MOTIVATION, self.motiv.unbind(-1), strict=True))
+        row.update(zip(self.agent.motivation.variables, self.motiv.unbind(-1), strict=True))
         row.update(reward=expected, error_m=error_m, error_s=self.error_s, error_motiv=self.error_motiv)
         row.update(self.agent.disagreement())
         self.sensory, self.light = self.env.step(command)

@@ -7,8 +7,17 @@ stability_window: 2          # T of eq 6: steps averaged for <s_i>_T (short: sig
 stability_scale: 1.0        # deviation (fraction of the variable's range) where sigma reaches 0
 error_scale: 1.0            # Pi_s error where P reaches 0
 predictability_from: error  # error (eq 4) or disagreement (spread of an ensemble Pi_s; beyond the paper)
+extra: []                   # variables after the six (beyond the paper, docs/curiosity.md): any of
+                            # learning_progress, novelty, disagreement; alpha and functions then hold
+                            # one entry per variable (the presets motivation=learning_progress, ...)
+learning_progress:          # IAC (used when extra has learning_progress; docs/curiosity.md, "Choices")
+  regions: 16               # most regions per agent (a fixed-capacity layout)
+  split_threshold: 100      # exemplars at which a region splits (C1; the 2007 paper: 250 over longer runs)
+  window: 20                # exemplars averaged in each of the two sliding windows (theta)
+  delay: 20                 # exemplars between the two windows (tau)
 reward:
   _target_: selfdev_torch.reward.Reward
+  extra: ${..extra}         # the same variables
   #       P    F    s_idpan s_idtilt s_hpan s_htilt
   alpha: [1.0, 1.0, 1.0,    1.0,     0.0,   0.0]
   functions: [inc, inc, max, max, max, max]   # eqs 10 and 9, as in the paper

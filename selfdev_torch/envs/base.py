@@ -30,6 +30,12 @@ class Environment(ABC):
     tilt_limits: tuple[float, float]
     initial_head: tuple[float, float]
     light_period: int | None = None
+    extra_truth: tuple[str, ...] = ()  # ground truth beyond the light's position, in step's dict
+
+    def truth(self) -> dict[str, Tensor]:
+        """The ground truth now, ``{key: (A,)}``, as ``step`` reports it."""
+        light = self.light()
+        return {"light_pan": light[:, 0], "light_tilt": light[:, 1]}
 
     def maxima(self) -> Tensor | None:
         """The true local light maxima ``(K, 2)`` (world pan, tilt) of a scene, for fig 13; ``None``
