@@ -8,6 +8,7 @@ import torch
 from selfdev_torch.agent import Agent
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.rng import AgentRNG
+from selfdev_torch.types import MOTIVATION
 
 A = 2
 MOTOR = torch.tensor([[-3.0, 3.0], [-3.0, 3.0]])
@@ -39,6 +40,8 @@ class FakePredictor:
 
 class FakeMotivation:
     predictability_from = "error"
+    variables = MOTIVATION  # the paper's six, no extra variable
+    needs_disagreement = False
 
     def __init__(self, log):
         self.log = log
@@ -47,8 +50,9 @@ class FakeMotivation:
         self.log.add("motivation.reset", s.clone())
         return torch.full((agents, 6), 0.5)
 
-    def update(self, sm, s_next, uncertainty):
-        self.log.add("motivation.update", sm.clone(), s_next.clone(), uncertainty.clone())
+    def update(self, sm, s_next, error_s, uncertainty=None, spread=None):
+        assert uncertainty is None and spread is None  # eq 4's error is Πs's; no ensemble
+        self.log.add("motivation.update", sm.clone(), s_next.clone(), error_s.clone())
         return torch.full((sm.shape[0], 6), 0.75)
 
 
