@@ -1,0 +1,186 @@
+"""The curiosity bench (docs/curiosity.md): each motivation of the lineage on ``env=noisy_tv``.
+
+Each row runs as one population (seeds ``seed``…), the same environment and predictors (the
+``disagreement`` row needs an ensemble Πs, so its Πs is one). Per agent it measures
+
+- ``on_distractor``: the share of steps whose perceived point is the distractor;
+- ``coverage``: the share of the head's pan range visited, in 10° bins;
+- ``error_light``: Πs's mean error on the steps that perceive the learnable light, second half.
+
+Each is reported as the agents' mean with its 95% t interval (:func:`selfdev_torch.stats.mean_ci`).
+A random head (``actuation.epsilon=1``: every command drawn at random) gives the share of time on
+the distractor by chance; a motivation *is captured* when its whole interval lies above the random
+head's, *avoids* the noise when it lies below, else it is *as chance*.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from selfdev_torch.config import compose_config  # noqa: E402
+from selfdev_torch.outputs import Recorder, write_atomic  # noqa: E402
+from selfdev_torch.run import Simulation, build  # noqa: E402
+from selfdev_torch.stats import mean_ci  # noqa: E402
+
+ENSEMBLE = "predictor@predictors.s=ensemble"
+ROWS = {  # label: the overrides of its runs (all on env=noisy_tv)
+    "increase in predictability": ("motivation=predictability",),
+    "increase in familiarity": ("motivation=familiarity",),
+    "learning progress": ("motivation=learning_progress",),
+    "novelty": ("motivation=novelty",),
+    "disagreement": ("motivation=disagreement", ENSEMBLE),
+    "random head": ("actuation.epsilon=1.0",),
+}
+CHANCE = "random head"
+METRICS = {
+    "on_distractor": "time on the distractor",
+    "coverage": "pan coverage",
+    "error_light": "Πs error on the light",
+}
+PAN_BIN = 10.0  # degrees per bin of the pan coverage
+
+
+def run_row(overrides: tuple[str, ...], steps: int, agents: int, seed: int) -> tuple[dict[str, np.ndarray], float]:
+    """One population on ``env=noisy_tv``: its trajectory ``{key: (A, steps)}`` and seconds per step."""
+    cfg = compose_config(["env=noisy_tv", f"agents={agents}", f"steps={steps}", f"seed={seed}", *overrides])
+    agent, env, device = build(cfg)
+    simulation = Simulation(agent, env)
+    recorder = Recorder(agents, steps, device, cfg.log.flush_every, keys=simulation.keys)
+    began = time.perf_counter()
+    simulation.run(steps, recorder, progress=False)
+    recorder.flush()
+    return recorder.trajectory(), (time.perf_counter() - began) / steps
+
+
+def measures(t: dict[str, np.ndarray], pan_limits: tuple[float, float] = (-90.0, 90.0)) -> dict[str, np.ndarray]:
+    """The three per-agent measures ``(A,)`` of a trajectory (module docstring)."""
+    low, high = pan_limits
+    bins = int(np.ceil((high - low) / PAN_BIN))
+    index = np.clip(((t["h_pan"] - low) // PAN_BIN).astype(int), 0, bins - 1)
+    coverage = np.array([len(np.unique(row)) / bins for row in index])
+    half = t["error_s"].shape[1] // 2
+    light = t["on_distractor"][:, half:] == 0
+    error = np.where(light, t["error_s"][:, half:], 0.0).sum(1) / np.maximum(light.sum(1), 1)
+    return {"on_distractor": t["on_distractor"].mean(1), "coverage": coverage, "error_light": error}
+
+
+def summarise(values: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
+    """``{metric: {mean, ci, per_agent}}`` with the 95% half-width of :func:`mean_ci`."""
+    out = {}
+    for key, array in values.items():
+        mean, half = mean_ci(array)
+        out[key] = {"mean": float(mean), "ci": float(half), "per_agent": [float(v) for v in array]}
+    return out
+
+
+def run_bench(steps: int, agents: int, seed: int, rows: dict[str, tuple[str, ...]] = ROWS) -> dict[str, Any]:
+    """Every row of ``rows``: its measures and seconds per step; the verdicts against chance."""
+    results: dict[str, Any] = {}
+    for label, overrides in rows.items():
+        trajectory, per_step = run_row(overrides, steps, agents, seed)
+        results[label] = {"overrides": list(overrides), "s_per_step": per_step, **summarise(measures(trajectory))}
+    return {"results": results, "verdicts": verdicts(results)}
+
+
+def interval(stat: dict[str, Any]) -> tuple[float, float]:
+    return stat["mean"] - stat["ci"], stat["mean"] + stat["ci"]
+
+
+def against_chance(stat: dict[str, Any], chance: dict[str, Any]) -> str:
+    """``captured``, ``avoids`` or ``as chance``: the share's interval above, below or across chance's."""
+    (low, high), (chance_low, chance_high) = interval(stat), interval(chance)
+    if low > chance_high:
+        return "captured"
+    if high < chance_low:
+        return "avoids"
+    return "as chance"
+
+
+def verdicts(results: dict[str, Any]) -> dict[str, Any]:
+    """Each motivation against chance, and whether novelty spends more time on the noise than
+    learning progress and than the increase in predictability (intervals apart)."""
+    chance = results[CHANCE]["on_distractor"]
+    out: dict[str, Any] = {
+        label: against_chance(row["on_distractor"], chance) for label, row in results.items() if label != CHANCE
+    }
+    novelty = interval(results["novelty"]["on_distractor"])
+    for other in ("learning progress", "increase in predictability"):
+        low, high = interval(results[other]["on_distractor"])
+        out[f"novelty above {other}"] = bool(novelty[0] > high)
+    return out
+
+
+def table(results: dict[str, Any]) -> list[str]:
+    """The markdown table: one row per motivation, mean ± 95% half-width of each measure."""
+    lines = [
+        "| motivation | " + " | ".join(METRICS.values()) + " | s per step |",
+        "|---|" + "---|" * (len(METRICS) + 1),
+    ]
+    for label, row in results.items():
+        cells = [f"{row[key]['mean']:.3f} ± {row[key]['ci']:.3f}" for key in METRICS]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {row['s_per_step'] * 1e3:.1f} ms |")
+    return lines
+
+
+def figure(results: dict[str, Any]) -> bytes:
+    """One panel per measure: each motivation's mean, its 95% interval and the agents' values."""
+    fig = Figure(figsize=(10.0, 3.6), dpi=120, layout="constrained")
+    labels = list(results)
+    for i, (key, title) in enumerate(METRICS.items()):
+        ax = fig.add_subplot(1, len(METRICS), i + 1)
+        for j, label in enumerate(labels):
+            stat = results[label][key]
+            ax.scatter(np.full(len(stat["per_agent"]), j), stat["per_agent"], s=6, color="0.7", zorder=1)
+            ax.errorbar(j, stat["mean"], yerr=stat["ci"], fmt="o", color="tab:blue", capsize=3, zorder=2)
+        ax.set_xticks(range(len(labels)), [label.replace("increase in ", "inc. ") for label in labels])
+        ax.tick_params(axis="x", rotation=60, labelsize=7)
+        ax.set_title(title, fontsize=9)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    return buffer.getvalue()
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, lambda f: f.write(data))
+
+
+START, END = "<!-- bench:start (scripts/curiosity.py writes this part) -->", "<!-- bench:end -->"
+
+
+def generated(report: dict[str, Any]) -> str:
+    """The generated part of docs/curiosity.md: how it was made, the table, the verdicts."""
+    meta = report["meta"]
+    lines = [
+        START,
+        f"Made by `{meta['command']}`: {meta['agents']} agents (seeds {meta['seed']}–"
+        f"{meta['seed'] + meta['agents'] - 1}) × {meta['steps']} steps per row, one population each; "
+        "mean ± 95% t half-width over the agents.",
+        "",
+        *table(report["results"]),
+        "",
+        "![curiosity](figures/curiosity.png)",
+        "",
+        "| verdict | measured |",
+        "|---|---|",
+        *(f"| {label} | {value} |" for label, value in report["verdicts"].items()),
+        END,
+    ]
+    return "\n".join(lines)
+
+
+def write_report(path: Path, report: dict[str, Any]) -> None:
+    """Replaces the generated part of ``path`` (or writes it alone into a new file)."""
+    text = path.read_text() if path.exists() else f"# Curiosity on the noisy TV\n\n{START}\n{END}\n"
+    head, _, rest = text.partition(START)
+    _, _, tail = rest.partition(END)
+    write_atomic(path, lambda f: f.write((head + generated(report) + tail).encode()))
