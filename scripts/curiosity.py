@@ -35,7 +35,9 @@ def main(argv: list[str] | None = None) -> int:
         report = json.loads(args.from_json.read_text())
     else:
         report = bench.run_bench(args.steps, args.agents, args.seed)
-        command = f"python scripts/curiosity.py --agents {args.agents} --steps {args.steps} --seed {args.seed}"
+        command = (
+            f"python scripts/curiosity.py --agents {args.agents} --steps {args.steps} --seed {args.seed}"
+        )
         report["meta"] = {"agents": args.agents, "steps": args.steps, "seed": args.seed, "command": command}
         args.out.mkdir(parents=True, exist_ok=True)
         save_json(args.out / "curiosity.json", report)

@@ -71,7 +71,9 @@ def best_split(x: Tensor, y: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """
     agents, c, d = x.shape
     xs, order = x.sort(dim=1)  # (A, C, D)
-    ys = torch.gather(y[:, :, None, :].expand(-1, -1, d, -1), 1, order[..., None].expand(-1, -1, -1, y.shape[-1]))
+    ys = torch.gather(
+        y[:, :, None, :].expand(-1, -1, d, -1), 1, order[..., None].expand(-1, -1, -1, y.shape[-1])
+    )
     total, squares = ys.sum(1), (ys**2).sum(1)  # (A, D, DIM_S)
     left = ys.cumsum(1)[:, :-1]  # (A, C-1, D, DIM_S): the first k+1 exemplars
     left_sq = (ys**2).cumsum(1)[:, :-1]
@@ -113,7 +115,9 @@ class LearningProgress:
         self.window = checks.integer("window", window, 1)
         self.delay = checks.integer("delay", delay, 1)
         if self.window + self.delay > self.capacity:
-            message = f"window + delay must be at most split_threshold ({self.capacity}), got {window} + {delay}"
+            message = (
+                f"window + delay must be at most split_threshold ({self.capacity}), got {window} + {delay}"
+            )
             raise checks.ConfigError("learning_progress", message)
 
     def reset(self, agents: int, device: torch.device) -> None:

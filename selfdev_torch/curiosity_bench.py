@@ -49,7 +49,9 @@ METRICS = {
 PAN_BIN = 10.0  # degrees per bin of the pan coverage
 
 
-def run_row(overrides: tuple[str, ...], steps: int, agents: int, seed: int) -> tuple[dict[str, np.ndarray], float]:
+def run_row(
+    overrides: tuple[str, ...], steps: int, agents: int, seed: int
+) -> tuple[dict[str, np.ndarray], float]:
     """One population on ``env=noisy_tv``: its trajectory ``{key: (A, steps)}`` and seconds per step."""
     cfg = compose_config(["env=noisy_tv", f"agents={agents}", f"steps={steps}", f"seed={seed}", *overrides])
     agent, env, device = build(cfg)
@@ -61,7 +63,9 @@ def run_row(overrides: tuple[str, ...], steps: int, agents: int, seed: int) -> t
     return recorder.trajectory(), (time.perf_counter() - began) / steps
 
 
-def measures(t: dict[str, np.ndarray], pan_limits: tuple[float, float] = (-90.0, 90.0)) -> dict[str, np.ndarray]:
+def measures(
+    t: dict[str, np.ndarray], pan_limits: tuple[float, float] = (-90.0, 90.0)
+) -> dict[str, np.ndarray]:
     """The three per-agent measures ``(A,)`` of a trajectory (module docstring)."""
     low, high = pan_limits
     bins = int(np.ceil((high - low) / PAN_BIN))
@@ -87,7 +91,11 @@ def run_bench(steps: int, agents: int, seed: int, rows: dict[str, tuple[str, ...
     results: dict[str, Any] = {}
     for label, overrides in rows.items():
         trajectory, per_step = run_row(overrides, steps, agents, seed)
-        results[label] = {"overrides": list(overrides), "s_per_step": per_step, **summarise(measures(trajectory))}
+        results[label] = {
+            "overrides": list(overrides),
+            "s_per_step": per_step,
+            **summarise(measures(trajectory)),
+        }
     return {"results": results, "verdicts": verdicts(results)}
 
 
@@ -110,7 +118,9 @@ def verdicts(results: dict[str, Any]) -> dict[str, Any]:
     learning progress and than the increase in predictability (intervals apart)."""
     chance = results[CHANCE]["on_distractor"]
     out: dict[str, Any] = {
-        label: against_chance(row["on_distractor"], chance) for label, row in results.items() if label != CHANCE
+        label: against_chance(row["on_distractor"], chance)
+        for label, row in results.items()
+        if label != CHANCE
     }
     novelty = interval(results["novelty"]["on_distractor"])
     for other in ("learning progress", "increase in predictability"):

@@ -56,6 +56,26 @@ def transition_key(sm_previous: Tensor, sensory: Tensor, bins: int) -> Tensor:
     return (digits * powers).sum(-1)
 
 
+def extra_variables(extra: Sequence[str]) -> tuple[str, ...]:
+    """``motivation.extra``: distinct names of :data:`selfdev_torch.curiosity.EXTRA`."""
+    if isinstance(extra, str) or not isinstance(extra, Sequence):
+        raise ConfigError("extra", f"must be a list of: {', '.join(curiosity.EXTRA)}; got {extra!r}")
+    names = tuple(checks.choice(f"extra[{i}]", name, curiosity.EXTRA) for i, name in enumerate(extra))
+    if len(set(names)) < len(names):
+        raise ConfigError("extra", f"names a variable twice: {list(names)}")
+    return names
+
+
+def _learning_progress(keys: Mapping | None) -> curiosity.LearningProgress:
+    try:
+        return curiosity.LearningProgress(**dict(keys or {}))
+    except ConfigError as error:
+        raise error.under("learning_progress") from None
+    except TypeError as error:
+        allowed = "regions, split_threshold, window, delay"
+        raise ConfigError("learning_progress", f"{error}; allowed keys: {allowed}") from None
+
+
 class Motivation:
     """Computes ``Motiv(t) = (P, F, σ_idpan, σ_idtilt, σ_hpan, σ_htilt, *extra)`` step by step.
 
@@ -102,23 +122,14 @@ class Motivation:
         self.predictability_from = checks.choice(
             "predictability_from", predictability_from, ("error", "disagreement")
         )
-        if isinstance(extra, str) or not isinstance(extra, Sequence):
-            raise ConfigError("extra", f"must be a list of: {', '.join(curiosity.EXTRA)}; got {extra!r}")
-        self.extra = tuple(checks.choice(f"extra[{i}]", name, curiosity.EXTRA) for i, name in enumerate(extra))
-        if len(set(self.extra)) < len(self.extra):
-            raise ConfigError("extra", f"names a variable twice: {list(self.extra)}")
+        self.extra = extra_variables(extra)
         self.variables = MOTIVATION + self.extra
         if tuple(reward.variables) != self.variables:
             shown = ", ".join(self.variables)
-            raise ConfigError("reward.alpha", f"must hold {len(self.variables)} weights, one per variable: {shown}")
-        self.progress = None
-        if "learning_progress" in self.extra:
-            try:
-                self.progress = curiosity.LearningProgress(**dict(learning_progress or {}))
-            except ConfigError as error:
-                raise error.under("learning_progress") from None
-            except TypeError as error:
-                raise ConfigError("learning_progress", f"{error}; allowed keys: regions, split_threshold, window, delay") from None
+            message = f"must hold {len(self.variables)} weights, one per variable: {shown}"
+            raise ConfigError("reward.alpha", message)
+        uses_progress = "learning_progress" in self.extra
+        self.progress = _learning_progress(learning_progress) if uses_progress else None
 
     @property
     def needs_disagreement(self) -> bool:

@@ -179,7 +179,9 @@ def test_learning_progress_refuses_windows_beyond_the_threshold():
 def test_motiv_follows_the_configured_variables():
     extra = ["novelty", "learning_progress"]
     reward = Reward(alpha=[0.0] * 6 + [1.0, 1.0], functions=["max"] * 8, extra=extra)
-    motivation = Motivation(reward, learning_progress={"regions": 2, "split_threshold": 4, "window": 1, "delay": 1}, extra=extra)
+    motivation = Motivation(
+        reward, learning_progress={"regions": 2, "split_threshold": 4, "window": 1, "delay": 1}, extra=extra
+    )
     assert motivation.variables == (*MOTIVATION, "novelty", "learning_progress")
     sensory = torch.zeros(2, 4)
     motiv0 = motivation.reset(2, sensory)
@@ -301,7 +303,11 @@ def trajectory(path) -> dict[str, np.ndarray]:
 
 @pytest.mark.parametrize("motivation", ["learning_progress", "novelty"])
 def test_population_equals_agents_alone_on_noisy_tv(motivation, tmp_path, make_cfg):
-    overrides = (f"motivation={motivation}", "env=noisy_tv", "motivation.learning_progress.split_threshold=50")
+    overrides = (
+        f"motivation={motivation}",
+        "env=noisy_tv",
+        "motivation.learning_progress.split_threshold=50",
+    )
     run(make_cfg(*overrides, "seed=3", steps=150, agents=3), tmp_path / "all")
     together = trajectory(tmp_path / "all" / "trajectory.npz")
     assert {motivation, "on_distractor"} <= set(together)
@@ -313,11 +319,9 @@ def test_population_equals_agents_alone_on_noisy_tv(motivation, tmp_path, make_c
 
 
 def test_combined_motivations_record_each_variable(tmp_path, make_cfg):
-    cfg = make_cfg(
-        "motivation=learning_progress", "motivation.extra=[learning_progress,novelty]",
-        "motivation.reward.alpha=[1,0,0,0,0,0,1,1]", "motivation.reward.functions=[inc,inc,max,max,max,max,max,max]",
-        steps=30,
-    )  # fmt: skip
+    functions = "motivation.reward.functions=[inc,inc,max,max,max,max,max,max]"
+    extra = ("motivation.extra=[learning_progress,novelty]", "motivation.reward.alpha=[1,0,0,0,0,0,1,1]")
+    cfg = make_cfg("motivation=learning_progress", *extra, functions, steps=30)
     run(cfg, tmp_path)
     t = trajectory(tmp_path / "trajectory.npz")
     np.testing.assert_allclose(t["novelty"][:, 1:], np.clip(t["error_s"][:, 1:], 0, 1), atol=1e-6)
