@@ -28,6 +28,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=2000, help="seed of agent 0 (default 2000)")
     parser.add_argument("--out", type=Path, default=Path("docs"), help="output folder (default docs/)")
     parser.add_argument("--from-json", type=Path, help="redraw the table and figure from this curiosity.json")
+    parser.add_argument(
+        "--sweep", action="store_true", help="also sweep learning progress's split threshold and windows"
+    )
     args = parser.parse_args(argv)
     if args.agents < 2 or args.steps < 10:
         parser.error("--agents must be >= 2 (an interval needs two) and --steps >= 10")
@@ -38,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
         command = (
             f"python scripts/curiosity.py --agents {args.agents} --steps {args.steps} --seed {args.seed}"
         )
+        if args.sweep:
+            report["lp_sweep"] = bench.lp_sweep(args.steps, args.agents, args.seed)
+            command += " --sweep"
         report["meta"] = {"agents": args.agents, "steps": args.steps, "seed": args.seed, "command": command}
         args.out.mkdir(parents=True, exist_ok=True)
         save_json(args.out / "curiosity.json", report)

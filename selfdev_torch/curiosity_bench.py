@@ -60,7 +60,13 @@ def run_row(
     began = time.perf_counter()
     simulation.run(steps, recorder, progress=False)
     recorder.flush()
-    return recorder.trajectory(), (time.perf_counter() - began) / steps
+    trajectory = recorder.trajectory()
+    progress = agent.motivation.progress
+    if (
+        progress is not None
+    ):  # the regions each agent's learning progress ended with, (A, steps) like the rest
+        trajectory["regions"] = np.repeat(progress.active.sum(-1).cpu().numpy()[:, None], steps, 1)
+    return trajectory, (time.perf_counter() - began) / steps
 
 
 def measures(
@@ -75,6 +81,31 @@ def measures(
     light = t["on_distractor"][:, half:] == 0
     error = np.where(light, t["error_s"][:, half:], 0.0).sum(1) / np.maximum(light.sum(1), 1)
     return {"on_distractor": t["on_distractor"].mean(1), "coverage": coverage, "error_light": error}
+
+
+def lp_sweep(
+    steps: int, agents: int, seed: int, thresholds=(50, 100, 250), windows=(10, 20, 40)
+) -> list[dict[str, Any]]:
+    """Learning progress on the noisy TV for each split threshold and window (delay = window):
+    the regions reached, the LP estimate's noise (std of ``LP`` over each agent's second half,
+    ``LP = 2·value − 1``) and the time on the distractor; the measurements behind the defaults."""
+    rows = []
+    for threshold in thresholds:
+        for window in windows:
+            if 2 * window > threshold:
+                continue
+            keys = [f"motivation.learning_progress.{k}={v}" for k, v in
+                    (("split_threshold", threshold), ("window", window), ("delay", window))]  # fmt: skip
+            t, _ = run_row(("motivation=learning_progress", *keys), steps, agents, seed)
+            half = steps // 2
+            noise = (2 * t["learning_progress"][:, half:] - 1).std(1)
+            values = {
+                "regions": t["regions"][:, -1],
+                "lp_noise": noise,
+                "on_distractor": t["on_distractor"].mean(1),
+            }
+            rows.append({"split_threshold": threshold, "window": window, **summarise(values)})
+    return rows
 
 
 def summarise(values: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
@@ -183,8 +214,15 @@ def generated(report: dict[str, Any]) -> str:
         "| verdict | measured |",
         "|---|---|",
         *(f"| {label} | {value} |" for label, value in report["verdicts"].items()),
-        END,
     ]
+    if report.get("lp_sweep"):
+        lines += [
+            "",
+            "Learning progress's split threshold and windows (the rows above use the defaults):",
+            "",
+        ]
+        lines += sweep_table(report["lp_sweep"])
+    lines.append(END)
     return "\n".join(lines)
 
 
@@ -194,3 +232,17 @@ def write_report(path: Path, report: dict[str, Any]) -> None:
     head, _, rest = text.partition(START)
     _, _, tail = rest.partition(END)
     write_atomic(path, lambda f: f.write((head + generated(report) + tail).encode()))
+
+
+def sweep_table(rows: list[dict[str, Any]]) -> list[str]:
+    """The learning-progress sweep as a markdown table."""
+    lines = [
+        "| split threshold | window = delay | regions reached | LP noise (std) | time on the distractor |",
+        "|---|---|---|---|---|",
+    ]
+    for row in rows:
+        cells = [
+            f"{row[k]['mean']:.3f} ± {row[k]['ci']:.3f}" for k in ("regions", "lp_noise", "on_distractor")
+        ]
+        lines.append(f"| {row['split_threshold']} | {row['window']} | " + " | ".join(cells) + " |")
+    return lines
