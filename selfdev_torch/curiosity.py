@@ -118,7 +118,7 @@ class LearningProgress:
             message = (
                 f"window + delay must be at most split_threshold ({self.capacity}), got {window} + {delay}"
             )
-            raise checks.ConfigError("learning_progress", message)
+            raise checks.ConfigError("window", message)
 
     def reset(self, agents: int, device: torch.device) -> None:
         r, c = self.regions, self.capacity

@@ -10,7 +10,7 @@ import pytest
 import torch
 from torch.testing import assert_close
 
-from selfdev_torch import curiosity
+from selfdev_torch import cli, curiosity
 from selfdev_torch.curiosity import LearningProgress, best_split, progress
 from selfdev_torch.envs import NoisyTV
 from selfdev_torch.motivation import Motivation
@@ -169,7 +169,7 @@ def test_learning_progress_state_dict_resumes():
 
 
 def test_learning_progress_refuses_windows_beyond_the_threshold():
-    with pytest.raises(ConfigError, match="window \\+ delay"):
+    with pytest.raises(ConfigError, match="^window: window \\+ delay"):
         LearningProgress(split_threshold=10, window=6, delay=5)
 
 
@@ -326,3 +326,27 @@ def test_combined_motivations_record_each_variable(tmp_path, make_cfg):
     t = trajectory(tmp_path / "trajectory.npz")
     np.testing.assert_allclose(t["novelty"][:, 1:], np.clip(t["error_s"][:, 1:], 0, 1), atol=1e-6)
     assert t["learning_progress"].shape == (2, 30) and "on_distractor" not in t
+
+
+def test_resumed_run_equals_the_straight_one(tmp_path):
+    # a checkpoint after IAC's first splits and many distractor draws, then steps=100 from it
+    iac = [f"motivation.learning_progress.{k}" for k in ("split_threshold=20", "window=5", "delay=5")]
+    small = [
+        "env=noisy_tv",
+        "motivation=learning_progress",
+        *iac,
+        "agents=2",
+        "log.flush_every=10",
+        "checkpoint.every=20",
+    ]
+    folder = tmp_path / "run"
+    cli.main([*small, "steps=60", f"hydra.run.dir='{folder}'"])
+    cli.main([f"resume={folder}", "steps=100", f"hydra.run.dir='{folder}'"])
+    cli.main([*small, "steps=100", f"hydra.run.dir='{tmp_path / 'straight'}'"])
+    resumed, straight = (
+        trajectory(folder / "trajectory.npz"),
+        trajectory(tmp_path / "straight" / "trajectory.npz"),
+    )
+    assert sorted(resumed) == sorted(straight) and "on_distractor" in resumed
+    for key, array in straight.items():
+        assert np.array_equal(resumed[key], array), key

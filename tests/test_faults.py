@@ -39,6 +39,12 @@ KILLED = {
     "rls": ["predictor=rls"],
     "ensemble": ["predictor=ensemble", "predictor.members=2", "predictor.member.hidden=4"],
     "light_scene": ["env=light_scene", "actuation=random", "actuation.candidates=9"],
+    # IAC's regions split within the run, the distractor's stream is the environment's
+    "noisy_tv": [
+        "env=noisy_tv",
+        "motivation=learning_progress",
+        "motivation.learning_progress.split_threshold=40",
+    ],
 }
 
 
