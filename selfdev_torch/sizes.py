@@ -94,6 +94,11 @@ def estimate(cfg: DictConfig) -> dict[str, int]:
     windows = 2 * _get(motivation, "familiarity_window", 100) + DIM_S * _get(
         motivation, "stability_window", 10
     )
+    extra = OmegaConf.select(cfg, "motivation.extra", default=None) or []
+    if "learning_progress" in list(extra):  # IAC's exemplars per region
+        iac = motivation.get("learning_progress") or {}
+        exemplars = _get(iac, "regions", 16) * _get(iac, "split_threshold", 100)
+        windows += exemplars * (DIM_SM + DIM_S + 3)  # SM, S, error and an int64 stamp
     pixels = _pixels(OmegaConf.select(cfg, "env.resolution", default=None))
     return {
         "predictors": FLOAT * agents * state,

@@ -77,9 +77,12 @@ def test_every_group_has_options():
     assert all(options(group) for group in GROUPS), OPTIONS
 
 
+NEEDS = {"motivation=disagreement": ["predictor@predictors.s=ensemble"]}  # an ensemble's spread
+
+
 @pytest.mark.parametrize(("group", "option"), OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
 def test_option_builds(group, option, make_cfg):
-    cfg = make_cfg(f"{group}={option}")
+    cfg = make_cfg(f"{group}={option}", *NEEDS.get(f"{group}={option}", []))
     agent, env, device = build(cfg)
     assert agent.agents == cfg.agents
     assert device == torch.device("cpu")
