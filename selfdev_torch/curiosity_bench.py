@@ -5,7 +5,9 @@ Each row runs as one population (seeds ``seed``…), the same environment and pr
 
 - ``on_distractor``: the share of steps whose perceived point is the distractor;
 - ``coverage``: the share of the head's pan range visited, in 10° bins;
-- ``error_light``: Πs's mean error on the steps that perceive the learnable light, second half.
+- ``error_light``: Πs's mean error on the steps that perceive the learnable light, second half;
+- ``error_distractor``: Πs's mean error on the steps that perceive the distractor (the agents
+  that saw it), how much more novel the noise is than the light.
 
 Each is reported as the agents' mean with its 95% t interval (:func:`selfdev_torch.stats.mean_ci`).
 A random head (``actuation.epsilon=1``: every command drawn at random) gives the share of time on
@@ -45,6 +47,7 @@ METRICS = {
     "on_distractor": "time on the distractor",
     "coverage": "pan coverage",
     "error_light": "Πs error on the light",
+    "error_distractor": "Πs error on the distractor",
 }
 PAN_BIN = 10.0  # degrees per bin of the pan coverage
 
@@ -80,7 +83,14 @@ def measures(
     half = t["error_s"].shape[1] // 2
     light = t["on_distractor"][:, half:] == 0
     error = np.where(light, t["error_s"][:, half:], 0.0).sum(1) / np.maximum(light.sum(1), 1)
-    return {"on_distractor": t["on_distractor"].mean(1), "coverage": coverage, "error_light": error}
+    seen = t["on_distractor"][:, 1:] == 1  # step 0's error is 1: nothing predicted yet
+    on_noise = np.where(seen, t["error_s"][:, 1:], 0.0).sum(1) / np.where(seen.any(1), seen.sum(1), np.nan)
+    return {
+        "on_distractor": t["on_distractor"].mean(1),
+        "coverage": coverage,
+        "error_light": error,
+        "error_distractor": on_noise,
+    }
 
 
 def lp_sweep(
@@ -109,12 +119,20 @@ def lp_sweep(
 
 
 def summarise(values: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
-    """``{metric: {mean, ci, per_agent}}`` with the 95% half-width of :func:`mean_ci`."""
+    """``{metric: {mean, ci, per_agent, agents}}`` with the 95% half-width of :func:`mean_ci`, over
+    the agents with a value (an agent that never saw the distractor has no error there: NaN)."""
     out = {}
     for key, array in values.items():
-        mean, half = mean_ci(array)
-        out[key] = {"mean": float(mean), "ci": float(half), "per_agent": [float(v) for v in array]}
+        held = array[np.isfinite(array)]
+        mean, half = mean_ci(held) if len(held) else (np.nan, np.nan)
+        per_agent = [_number(v) for v in array]
+        out[key] = {"mean": _number(mean), "ci": _number(half), "per_agent": per_agent, "agents": len(held)}
     return out
+
+
+def _number(value: float) -> float | None:
+    """A float for the JSON file; None for NaN (no value)."""
+    return None if not np.isfinite(value) else float(value)
 
 
 def run_bench(steps: int, agents: int, seed: int, rows: dict[str, tuple[str, ...]] = ROWS) -> dict[str, Any]:
@@ -167,21 +185,33 @@ def table(results: dict[str, Any]) -> list[str]:
         "|---|" + "---|" * (len(METRICS) + 1),
     ]
     for label, row in results.items():
-        cells = [f"{row[key]['mean']:.3f} ± {row[key]['ci']:.3f}" for key in METRICS]
+        cells = [_cell(row[key], len(row["on_distractor"]["per_agent"])) for key in METRICS]
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {row['s_per_step'] * 1e3:.1f} ms |")
     return lines
 
 
+def _cell(stat: dict[str, Any], agents: int) -> str:
+    """``mean ± half-width``, with the number of agents behind it when some had no value."""
+    if stat["mean"] is None:
+        return "—"
+    text = f"{stat['mean']:.3f} ± {stat['ci']:.3f}" if stat["ci"] is not None else f"{stat['mean']:.3f}"
+    return text if stat["agents"] == agents else f"{text} ({stat['agents']} agents)"
+
+
 def figure(results: dict[str, Any]) -> bytes:
     """One panel per measure: each motivation's mean, its 95% interval and the agents' values."""
-    fig = Figure(figsize=(10.0, 3.6), dpi=120, layout="constrained")
+    fig = Figure(figsize=(12.0, 3.6), dpi=120, layout="constrained")
     labels = list(results)
     for i, (key, title) in enumerate(METRICS.items()):
         ax = fig.add_subplot(1, len(METRICS), i + 1)
         for j, label in enumerate(labels):
             stat = results[label][key]
-            ax.scatter(np.full(len(stat["per_agent"]), j), stat["per_agent"], s=6, color="0.7", zorder=1)
-            ax.errorbar(j, stat["mean"], yerr=stat["ci"], fmt="o", color="tab:blue", capsize=3, zorder=2)
+            values = [v for v in stat["per_agent"] if v is not None]
+            ax.scatter(np.full(len(values), j), values, s=6, color="0.7", zorder=1)
+            if stat["mean"] is not None:
+                ax.errorbar(
+                    j, stat["mean"], yerr=stat["ci"] or 0.0, fmt="o", color="tab:blue", capsize=3, zorder=2
+                )
         ax.set_xticks(range(len(labels)), [label.replace("increase in ", "inc. ") for label in labels])
         ax.tick_params(axis="x", rotation=60, labelsize=7)
         ax.set_title(title, fontsize=9)

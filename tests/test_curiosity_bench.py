@@ -28,6 +28,10 @@ def test_measures_of_a_hand_made_trajectory():
     np.testing.assert_allclose(m["coverage"], [6 / 18, 1 / 18])
     # second half (steps 3-5) on the light: agent 0 only step 3 (0.1); agent 1 all (0.2, 0.4, 0.6)
     np.testing.assert_allclose(m["error_light"], [0.1, 0.4])
+    # on the distractor: agent 0 at steps 4 and 5 (0.5, 0.5); agent 1 never (no value)
+    np.testing.assert_allclose(m["error_distractor"], [0.5, np.nan])
+    summary = bench.summarise({"error_distractor": m["error_distractor"]})["error_distractor"]
+    assert summary["agents"] == 1 and summary["per_agent"] == [0.5, None] and summary["ci"] is None
 
 
 def stat(mean: float, ci: float) -> dict:
@@ -87,5 +91,8 @@ def test_the_documents_verdicts_hold():
     assert measured["verdicts"] == report["verdicts"]
     for label, row in report["results"].items():  # the same seeds: each mean within its interval
         for key in bench.METRICS:
-            got = measured["results"][label][key]["mean"]
-            assert abs(got - row[key]["mean"]) <= row[key]["ci"] + 1e-9, (label, key, got)
+            got, want = measured["results"][label][key]["mean"], row[key]["mean"]
+            if want is None or row[key]["ci"] is None:
+                assert got == want or row[key]["ci"] is None, (label, key, got)
+                continue
+            assert abs(got - want) <= row[key]["ci"] + 1e-9, (label, key, got)
