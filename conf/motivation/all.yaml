@@ -12,7 +12,8 @@ extra: []                   # variables after the six (beyond the paper, docs/cu
                             # one entry per variable (the presets motivation=learning_progress, ...)
 learning_progress:          # IAC (used when extra has learning_progress; docs/curiosity.md, "Choices")
   regions: 16               # most regions per agent (a fixed-capacity layout)
-  split_threshold: 100      # exemplars at which a region splits (C1; the 2007 paper: 250 over longer runs)
+  split_threshold: 100      # exemplars at which a region splits (C1; the 2007 paper: 250 over longer runs;
+                            #   the sweep in docs/curiosity.md: 16 regions are all in use by 2000 steps)
   window: 20                # exemplars averaged in each of the two sliding windows (theta)
   delay: 20                 # exemplars between the two windows (tau)
 reward:
