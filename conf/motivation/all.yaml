@@ -10,7 +10,7 @@ predictability_from: error  # error (eq 4) or disagreement (spread of an ensembl
 extra: []                   # variables after the six (beyond the paper, docs/curiosity.md): any of
                             # learning_progress, novelty, disagreement; alpha and functions then hold
                             # one entry per variable (the presets motivation=learning_progress, ...)
-learning_progress:          # IAC (used when extra has learning_progress; docs/curiosity.md, "Choices")
+learning_progress:          # IAC (used when extra has learning_progress; docs/curiosity.md, "Learning progress")
   regions: 16               # most regions per agent (a fixed-capacity layout)
   split_threshold: 100      # exemplars at which a region splits (C1; the 2007 paper: 250 over longer runs;
                             #   the sweep in docs/curiosity.md: 16 regions are all in use by 2000 steps)
