@@ -47,7 +47,7 @@ def progress(errors: Tensor, count: Tensor, window: int, delay: int) -> Tensor:
 
     ``errors (A, C)``: the region's exemplar errors, newest first; ``count (A,)`` how many are
     held. With ``<e>_k`` the mean of the ``window`` errors ending ``k`` exemplars ago,
-    ``LP = <e>_delay − <e>_0`` (Oudeyer, Kaplan & Hafner 2007, eqs of section IV-C: the decrease
+    ``LP = <e>_delay − <e>_0`` (Oudeyer, Kaplan & Hafner 2007: the decrease
     of the mean error between two sliding windows ``delay`` exemplars apart). Errors lie in
     ``[0, 1]`` so ``LP ∈ [−1, 1]``; the variable is ``(1 + LP) / 2`` (0.5: no progress; an
     affine map, so maximising it maximises LP). A region holding fewer than
