@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from torch.testing import assert_close
 
 from selfdev_torch import cli, curiosity
@@ -321,11 +322,16 @@ def test_population_equals_agents_alone_on_noisy_tv(motivation, tmp_path, make_c
 def test_combined_motivations_record_each_variable(tmp_path, make_cfg):
     functions = "motivation.reward.functions=[inc,inc,max,max,max,max,max,max]"
     extra = ("motivation.extra=[learning_progress,novelty]", "motivation.reward.alpha=[1,0,0,0,0,0,1,1]")
-    cfg = make_cfg("motivation=learning_progress", *extra, functions, steps=30)
-    run(cfg, tmp_path)
+    run(make_cfg("motivation=learning_progress", "env=noisy_tv", *extra, functions, steps=30), tmp_path)
     t = trajectory(tmp_path / "trajectory.npz")
     np.testing.assert_allclose(t["novelty"][:, 1:], np.clip(t["error_s"][:, 1:], 0, 1), atol=1e-6)
-    assert t["learning_progress"].shape == (2, 30) and "on_distractor" not in t
+    assert t["learning_progress"].shape == t["on_distractor"].shape == (2, 30)
+    events = EventAccumulator(str(tmp_path / "tb"), size_guidance={"scalars": 0})
+    events.Reload()
+    for tag in ("motivation/learning_progress", "motivation/novelty", "environment/on_distractor"):
+        assert [e.step for e in events.Scalars(tag)] == list(range(30)), tag
+    means = [e.value for e in events.Scalars("motivation/novelty")]
+    np.testing.assert_allclose(means, t["novelty"].mean(0), atol=1e-6)  # the agents' mean
 
 
 def test_resumed_run_equals_the_straight_one(tmp_path):
