@@ -213,8 +213,11 @@ def run_and_report(
 
 def summary(metrics: dict[str, Any], out_dir: Path) -> list[str]:
     """The five lines a run ends with: final motivation, errors, speed, folder, TensorBoard."""
+    from selfdev_torch.curiosity import EXTRA
+
     final = metrics["final"]
-    motivation = "  ".join(f"{key} {final[key]:.3f}" for key in MOTIVATION)
+    variables = [*MOTIVATION, *(key for key in EXTRA if key in final)]  # the paper's six, then extras
+    motivation = "  ".join(f"{key} {final[key]:.3f}" for key in variables)
     errors = "  ".join(f"{name} {final[f'error_{name}']:.4f}" for name in ("m", "s", "motiv"))
     speed = f"{metrics['agent_steps_per_s']:,.0f} agent-steps/s"
     size = f"{metrics['agents']} agents x {metrics['steps_done']} steps, {metrics['wall_s']:.1f} s"

@@ -356,3 +356,15 @@ def test_resumed_run_equals_the_straight_one(tmp_path):
     assert sorted(resumed) == sorted(straight) and "on_distractor" in resumed
     for key, array in straight.items():
         assert np.array_equal(resumed[key], array), key
+
+
+def test_run_summary_names_the_extra_variables(tmp_path):
+    """The run's last lines give the extra variables after the paper's six."""
+    from selfdev_torch.cli import summary
+    from selfdev_torch.types import MOTIVATION
+
+    final = {key: 0.5 for key in MOTIVATION} | {"novelty": 0.25}
+    final |= {f"error_{name}": 0.1 for name in ("m", "s", "motiv")}
+    metrics = {"final": final, "agent_steps_per_s": 100.0, "agents": 2, "steps_done": 10, "wall_s": 0.2}
+    line = summary(metrics, tmp_path)[0]
+    assert line.endswith("sigma_htilt 0.500  novelty 0.250")
