@@ -18,6 +18,8 @@ steps: 1000          # time steps t of the run
 agents: 1            # independent agents A; agent i is seeded with seed + i (docs/architecture.md)
 seed: 0              # seed of agent 0
 device: cpu          # cpu, cuda or cuda:<index>
+compile: auto        # auto/true: the fast step where the run's parts allow it (selfdev_torch/fast; else one
+                     # line says why and the run is eager); false: the eager step, the reference
 threads: 1           # torch CPU threads; the per-step tensors are small, so 1 is fastest up to a
                      # few hundred agents and never fights a busy machine (null: torch's default)
 

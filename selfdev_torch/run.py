@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 import inspect
 import signal
+import sys
 import tempfile
 import threading
 import time
@@ -21,7 +22,7 @@ from hydra.errors import InstantiationException
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from selfdev_torch import checkpoint, checks, sizes
+from selfdev_torch import checkpoint, checks, fast, sizes
 from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
 from selfdev_torch.outputs import Recorder, RowStore, as_markdown, log_hparams, save_json
@@ -80,6 +81,7 @@ def check_sizes(cfg: DictConfig) -> torch.device:
         raise ConfigError("seed", f"must be an integer in [0, {MAX_SEED - agents + 1}] with agents={agents}")
     checks.integer("log.flush_every", OmegaConf.select(cfg, "log.flush_every"), 1)  # capped at steps
     checkpoint_every(cfg)
+    fast.compile_mode(cfg)
     device = resolve_device(cfg.get("device"))
     sizes.check(cfg, device)
     return device
@@ -174,6 +176,22 @@ def run(cfg: DictConfig, out_dir: Path, resume: bool = False) -> dict[str, Any]:
     return Runner(cfg, agent, env, Path(out_dir), resume).run()
 
 
+def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Simulation:
+    """The loop of a built run: the fast step (:mod:`selfdev_torch.fast`) unless ``compile=false``
+    or the run has a part it does not implement, which it names in one line on stderr."""
+    from selfdev_torch import fast
+
+    if fast.compile_mode(cfg) == "false":
+        return Simulation(agent, env)
+    reason = fast.unsupported(cfg, agent, env)
+    if reason is not None:
+        print(f"compile: {reason}; runs eagerly", file=sys.stderr)
+        return Simulation(agent, env)
+    from selfdev_torch.fast.prototype import FastSimulation
+
+    return FastSimulation(agent, env)
+
+
 class Interrupted(Exception):
     """The run stopped on SIGINT or SIGTERM after saving its outputs and a checkpoint."""
 
@@ -193,7 +211,7 @@ class Runner:
         from torch.utils.tensorboard import SummaryWriter  # slow import: only once the config is good
 
         self.cfg, self.folder = cfg, folder
-        self.simulation = Simulation(agent, env)
+        self.simulation = simulation_for(cfg, agent, env)
         self.store = RowStore(folder, self.simulation.keys)
         self.start, self.wall_before = 0, 0.0
         if resume:
@@ -226,6 +244,7 @@ class Runner:
 
     def run(self) -> dict[str, Any]:
         stop = StopSignals()
+        self.first_step_s: float | None = None
         error: Exception | None = None
         self.started = started = time.perf_counter()
         try:
@@ -257,6 +276,8 @@ class Runner:
         """Called after each step with the steps done: checkpoints; True stops the loop."""
 
         def after(done: int) -> bool:
+            if self.first_step_s is None:  # compile_s: any compilation happens in the first step
+                self.first_step_s = time.perf_counter() - self.started
             if self.every and done % self.every == 0 and done < self.cfg.steps:
                 self.recorder.flush()
                 self._checkpoint()
@@ -286,7 +307,8 @@ class Runner:
             "steps_done": done,
             "agents": agents,
             "wall_s": self.wall,
-            "agent_steps_per_s": agents * (done - self.start) / max(self.session, 1e-9),
+            "agent_steps_per_s": self._rate(agents, done - self.start),
+            "compile_s": self.first_step_s or 0.0,
         }
         if error is not None:
             metrics["error"] = str(error)
@@ -299,6 +321,12 @@ class Runner:
         except OSError as failure:
             raise OutputError(self._rescue(failure, metrics)) from None
         return metrics
+
+    def _rate(self, agents: int, steps: int) -> float:
+        """Agent-steps/s of this session, the first step (``compile_s``) left out when others followed."""
+        if self.first_step_s is None or steps < 2:
+            return agents * steps / max(self.session, 1e-9)
+        return agents * (steps - 1) / max(self.session - self.first_step_s, 1e-9)
 
     def _rescue(self, failure: OSError, metrics: dict[str, Any]) -> str:
         """Saves the steps done outside the unwritable folder; returns the line saying where."""
@@ -382,14 +410,19 @@ class Simulation:
     def step(self) -> dict[str, torch.Tensor]:
         """One time step; returns its row of the trajectory (each value ``(A,)``)."""
         command, expected, error_m = self.agent.act()
+        row = self._row(command, expected, error_m)
+        self.sensory, self.light = self.env.step(command)
+        self.motiv, self.error_s, self.error_motiv = self.agent.observe(self.sensory)
+        return row
+
+    def _row(self, command: torch.Tensor, expected: torch.Tensor, error_m: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The step's row: ``M(t)`` and its reward, with ``S(t)``, ``Motiv(t)`` and the errors before it."""
         row = dict(zip(MOTOR, command.unbind(-1), strict=True))
         row.update(zip(SENSORY, self.sensory.unbind(-1), strict=True))
         row.update(self.light)
         row.update(zip(MOTIVATION, self.motiv.unbind(-1), strict=True))
         row.update(reward=expected, error_m=error_m, error_s=self.error_s, error_motiv=self.error_motiv)
         row.update(self.agent.disagreement())
-        self.sensory, self.light = self.env.step(command)
-        self.motiv, self.error_s, self.error_motiv = self.agent.observe(self.sensory)
         return row
 
     def run(

@@ -87,12 +87,22 @@ class Prototype(Predictor):
         return _local_linear(offsets, neighbours, weight, self.ridge)
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
+        return self.learn_from(x, target, self.search(x)), state
+
+    def search(self, x: Tensor) -> tuple[Tensor, Tensor] | None:
+        """The k nearest prototypes of ``x (A, D_in)``: distances and indices ``(A, 1, k)``; None
+        while the memory is empty. Πs and Πmotiv learn on the same input from memories holding the
+        same inputs, so one search can serve both (selfdev_torch/fast does so)."""
+        return None if self.count == 0 else self._nearest(x[:, None])
+
+    def learn_from(self, x: Tensor, target: Tensor, found: tuple[Tensor, Tensor] | None) -> Tensor:
+        """:meth:`learn` given :meth:`search`'s result on this memory; returns the error before it."""
         agent = torch.arange(x.shape[0], device=x.device)
         nearest = None  # the nearest prototype of each agent; one search serves both uses
-        if self.count == 0:
+        if found is None:
             prediction = torch.full_like(target, 0.5)
         else:
-            distance, index = self._nearest(x[:, None])
+            distance, index = found
             prediction = self._combine(x[:, None], distance, index)[:, 0]
             nearest = index[:, 0, 0]
         error = mean_abs_error(prediction, target)
@@ -109,7 +119,7 @@ class Prototype(Predictor):
         elif nearest is not None:
             self.targets[agent, nearest] += self.rate * (target - self.targets[agent, nearest])
         self.steps += 1
-        return error, state
+        return error
 
     def state_dict(self) -> dict:
         return {

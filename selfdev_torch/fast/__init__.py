@@ -1,0 +1,10 @@
+"""The fast path: one fused step for the configurations it supports (the ``compile`` key).
+
+:func:`unsupported` checks a built run against a whitelist of the parts and config keys the
+fast step implements; anything else (a predictor, option or environment added later) runs on the
+eager reference path, with one line saying why. See :mod:`selfdev_torch.fast.prototype`.
+"""
+
+from selfdev_torch.fast.support import COMPILE_VALUES, compile_mode, unsupported
+
+__all__ = ["COMPILE_VALUES", "compile_mode", "unsupported"]

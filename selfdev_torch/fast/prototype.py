@@ -1,0 +1,90 @@
+"""The fast step of the prototype loop: the same numbers as the eager step, fewer searches.
+
+The eager step (:meth:`Agent.act`, :meth:`Agent.observe`) makes seven neighbour searches a step:
+Πm advanced over SM(t−1), Πs, Πm and Πmotiv predicting every candidate, and the three learns.
+Prototypes are stateless, and Πs and Πmotiv always see the same inputs and store the same
+inputs in the same slots (:mod:`selfdev_torch.fast.support` checks their memories are
+configured alike), so here:
+
+- Πm's advance is skipped (its state is ``None`` either way);
+- at each rollout step one search of Πmotiv's memory serves Πmotiv and Πs; at the last step
+  only Πmotiv's prediction reaches the reward (eq 15), so Πs and Πm do not predict there;
+- one search serves Πs's and Πmotiv's learns (made before either stores the new pair).
+
+Everything else calls the agent's own parts (generator, clipping, reward, selection, motivation,
+environment), so the state, checkpoints and outputs are those of the eager run, bit for bit
+(tests/test_fast.py). With ``T = 1`` a step makes three searches instead of seven.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from selfdev_torch.actuation import clip_to_reach
+from selfdev_torch.predictors import Prototype
+from selfdev_torch.run import Simulation
+from selfdev_torch.types import Tensor
+
+
+class FastSimulation(Simulation):
+    """:class:`Simulation` whose step is the fused prototype step (same rows, same state)."""
+
+    def step(self) -> dict[str, Tensor]:
+        command, expected, error_m = self._act()
+        row = self._row(command, expected, error_m)
+        self.sensory, self.light = self.env.step(command)
+        self.motiv, self.error_s, self.error_motiv = self._observe(self.sensory)
+        return row
+
+    def _act(self) -> tuple[Tensor, Tensor, Tensor]:
+        """:meth:`Agent.act` for stateless prototype devices."""
+        a, actuation = self.agent, self.agent.actuation
+        commands = actuation.generator.generate(a.agents, a.rng)  # (A, N, 2)
+        copies = None
+        if actuation.reachable:
+            commands, copies = clip_to_reach(commands, *a.normalisation.reach(a.s))
+        returns = self._anticipate(commands)
+        choice = actuation.select(returns, a.rng, copies)
+        agent = torch.arange(a.agents, device=a.device)
+        command, expected = commands[agent, choice], returns[agent, choice]
+        if a.sm_previous is None:
+            error_m = torch.ones(a.agents, device=a.device)
+        else:
+            error_m = a.predictors.m.learn_from(a.sm_previous, command, a.predictors.m.search(a.sm_previous))
+        a.sm = torch.cat([command, a.s], dim=-1)
+        return a.normalisation.motor_units(command), expected, error_m
+
+    def _anticipate(self, commands: Tensor) -> Tensor:
+        """:meth:`Actuation.anticipate` (eq 15) with one search per rollout step for Πs and Πmotiv."""
+        a = self.agent
+        pm, ps, pmotiv = a.predictors
+        x = torch.cat([commands, a.s[:, None, :].expand(-1, commands.shape[1], -1)], dim=-1)
+        previous = a.motiv[:, None, :].expand(-1, commands.shape[1], -1)
+        total = torch.zeros(commands.shape[:2], device=commands.device)
+        horizon = a.actuation.horizon
+        for step in range(horizon):
+            found = pmotiv._nearest(x) if pmotiv.count else None
+            motiv_hat = _predict(pmotiv, x, found)
+            total = total + a.actuation.reward(motiv_hat, previous)
+            if step + 1 < horizon:
+                s_hat, m_hat = _predict(ps, x, found), _predict(pm, x, pm._nearest(x) if pm.count else None)
+                previous, x = motiv_hat, torch.cat([m_hat, s_hat], dim=-1)
+        return total
+
+    def _observe(self, sensory: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """:meth:`Agent.observe` with one search for the learns of Πs and Πmotiv."""
+        a = self.agent
+        s_next = a.normalisation.sensory(sensory)
+        found = a.predictors.motiv.search(a.sm)  # the memory Πs's holds too, before either learns
+        error_s = a.predictors.s.learn_from(a.sm, s_next, found)
+        motiv = a.motivation.update(a.sm, s_next, error_s)
+        error_motiv = a.predictors.motiv.learn_from(a.sm, motiv, found)
+        a.s, a.motiv, a.sm_previous = s_next, motiv, a.sm
+        return motiv, error_s, error_motiv
+
+
+def _predict(predictor: Prototype, x: Tensor, found: tuple[Tensor, Tensor] | None) -> Tensor:
+    """:meth:`Prototype.predict` from a search already made, clipped to ``[0, 1]`` as the rollout clips."""
+    if found is None:
+        return torch.full((*x.shape[:2], predictor.out_dim), 0.5, device=x.device)
+    return predictor._combine(x, *found).clamp(0.0, 1.0)

@@ -1,0 +1,118 @@
+"""What the fast path supports: a whitelist over the built parts and every config key they take.
+
+The fast step (:mod:`selfdev_torch.fast.prototype`) relies on facts about the parts: the
+predictors are stateless prototype memories, Πs and Πmotiv hold the same inputs, the motivation
+reads Πs's error. A part or key not listed here may break one of them, so it runs eagerly.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from selfdev_torch.actuation import Actuation, GridCandidates, RandomCandidates
+from selfdev_torch.agent import Agent
+from selfdev_torch.envs import LightScene, SinusoidalLight
+from selfdev_torch.envs.base import Environment
+from selfdev_torch.motivation import Motivation
+from selfdev_torch.predictors import Prototype
+from selfdev_torch.predictors.base import DEVICES
+from selfdev_torch.reward import Reward
+from selfdev_torch.types import ConfigError
+
+COMPILE_VALUES = ("auto", "true", "false")
+
+HYDRA = {"_target_", "_partial_"}
+PROTOTYPE_KEYS = HYDRA | {"capacity", "k", "every", "rate", "ridge", "replace"}
+MOTIVATION_KEYS = HYDRA | {
+    "familiarity_window",
+    "familiarity_bins",
+    "stability_window",
+    "stability_scale",
+    "error_scale",
+    "predictability_from",
+    "reward",
+}
+REWARD_KEYS = HYDRA | {"alpha", "functions"}
+ACTUATION_KEYS = HYDRA | {"candidates", "horizon", "generator", "epsilon", "tie_tolerance", "reachable"}
+GENERATORS = (GridCandidates, RandomCandidates)
+ENVIRONMENTS = (SinusoidalLight, LightScene)  # the fast step calls their own step()
+# Πs and Πmotiv share one neighbour search: their memories must fill and be searched alike
+SHARED = ("capacity", "k", "every", "replace")
+
+
+def compile_mode(cfg: DictConfig) -> str:
+    """``compile``: ``auto`` (the fast path where supported), ``true`` or ``false`` (eager)."""
+    value = cfg.get("compile", "auto")
+    text = {True: "true", False: "false"}.get(value, value) if isinstance(value, bool) else value
+    if text not in COMPILE_VALUES:
+        raise ConfigError("compile", f"must be one of {', '.join(COMPILE_VALUES)}; got {value!r}")
+    return text
+
+
+def unsupported(cfg: DictConfig, agent: Agent, env: Environment) -> str | None:
+    """``None`` if the fast step implements this run exactly, else ``"<part> <why>"``."""
+    checks = (_agent(agent), _predictors(cfg, agent), _motivation(cfg, agent), _actuation(cfg, agent))
+    reason = next((r for r in checks if r), None)
+    if reason is None and type(env) not in ENVIRONMENTS:
+        reason = f"env {type(env).__name__} is not one of {_names(ENVIRONMENTS)}"
+    return reason
+
+
+def _agent(agent: Agent) -> str | None:
+    return None if type(agent) is Agent else f"agent {type(agent).__name__} is not Agent"
+
+
+def _predictors(cfg: DictConfig, agent: Agent) -> str | None:
+    for name, predictor in zip(DEVICES, agent.predictors, strict=True):
+        key, node = _predictor_node(cfg, name)
+        if type(predictor) is not Prototype:
+            return f"{key} {type(predictor).__name__} has no fast step (only Prototype)"
+        extra = _extra_keys(node, PROTOTYPE_KEYS)
+        if extra:
+            return f"{key} key {extra} is not implemented there"
+    s, motiv = agent.predictors.s, agent.predictors.motiv
+    for field in SHARED:
+        if getattr(s, field) != getattr(motiv, field):
+            return f"predictors {field} differs between Πs and Πmotiv (their neighbour search is shared)"
+    return None
+
+
+def _motivation(cfg: DictConfig, agent: Agent) -> str | None:
+    motivation = agent.motivation
+    if type(motivation) is not Motivation or type(motivation.reward) is not Reward:
+        return f"motivation {type(motivation).__name__} is not Motivation with a Reward"
+    extra = _extra_keys(cfg.motivation, MOTIVATION_KEYS) or _extra_keys(cfg.motivation.reward, REWARD_KEYS)
+    if extra:
+        return f"motivation key {extra} is not implemented there"
+    if motivation.predictability_from != "error":
+        return f"motivation predictability_from={motivation.predictability_from} is not implemented there"
+    return None
+
+
+def _actuation(cfg: DictConfig, agent: Agent) -> str | None:
+    actuation = agent.actuation
+    if type(actuation) is not Actuation:
+        return f"actuation {type(actuation).__name__} is not Actuation"
+    extra = _extra_keys(cfg.actuation, ACTUATION_KEYS)
+    if extra:
+        return f"actuation key {extra} is not implemented there"
+    if type(actuation.generator) not in GENERATORS:
+        return f"actuation generator {type(actuation.generator).__name__} is not one of {_names(GENERATORS)}"
+    return None
+
+
+def _predictor_node(cfg: DictConfig, name: str) -> tuple[str, Any]:
+    own = OmegaConf.select(cfg, f"predictors.{name}")
+    return (f"predictors.{name}", own) if own is not None else ("predictor", cfg.predictor)
+
+
+def _extra_keys(node: Any, allowed: set[str]) -> str | None:
+    keys = set(node.keys()) if isinstance(node, DictConfig) else set()
+    extra = sorted(keys - allowed)
+    return extra[0] if extra else None
+
+
+def _names(classes: tuple[type, ...]) -> str:
+    return ", ".join(c.__name__ for c in classes)
