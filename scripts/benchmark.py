@@ -71,8 +71,9 @@ class PlainLoop:
             h = [state.expand(len(self.grid), -1) for state in self.hidden]
             total, previous = torch.zeros(len(self.grid)), self.motiv.expand(len(self.grid), 6)
             for _ in range(self.horizon):
-                h = [cell(x, state) for (cell, _), state in zip(self.nets, h)]
-                m, s, motiv = (readout(state).clamp(0, 1) for (_, readout), state in zip(self.nets, h))
+                h = [cell(x, state) for (cell, _), state in zip(self.nets, h, strict=True)]
+                readouts = [readout for _, readout in self.nets]
+                m, s, motiv = (out(state).clamp(0, 1) for out, state in zip(readouts, h, strict=True))
                 rewarded = torch.cat([(motiv[:, :2] - previous[:, :2]).clamp(min=0), motiv[:, 2:]], 1)
                 total += (rewarded * self.alpha).sum(1)
                 previous, x = motiv, torch.cat([m, s], dim=1)
@@ -164,7 +165,8 @@ def _tensor_bytes(value: object) -> int:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    raw = argparse.RawDescriptionHelpFormatter
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=raw)
     parser.add_argument("--loops", nargs="+", default=list(LOOPS), choices=list(LOOPS), help="loops to time")
     parser.add_argument("--agents", type=int, nargs="+", default=[1, 256], help="population sizes to time")
     parser.add_argument("--threads", type=int, nargs="+", default=[1], help="torch CPU threads to time")
@@ -199,7 +201,8 @@ def main() -> None:
                         f"| compile_s {row['compile_s']:.2f}"
                     )
     if args.json:
-        report = {"baseline_steps_per_s": baseline, "load": load, "torch": torch.__version__, "results": results}
+        report = {"baseline_steps_per_s": baseline, "load": load, "torch": torch.__version__}
+        report["results"] = results
         args.json.write_text(json.dumps(report, indent=2) + "\n")
 
 

@@ -28,7 +28,15 @@ from selfdev_torch.envs.base import Environment
 from selfdev_torch.outputs import Recorder, RowStore, as_markdown, log_hparams, save_json
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.rng import AgentRNG
-from selfdev_torch.types import MOTIVATION, MOTOR, SENSORY, TRAJECTORY_KEYS, ConfigError, NonFiniteError
+from selfdev_torch.types import (
+    MOTIVATION,
+    MOTOR,
+    SENSORY,
+    TRAJECTORY_KEYS,
+    ConfigError,
+    NonFiniteError,
+    Tensor,
+)
 
 
 def resolve_device(value: Any) -> torch.device:
@@ -407,7 +415,7 @@ class Simulation:
         self.error_s, self.error_motiv = loop["error_s"], loop["error_motiv"]
         self.light = {"light_pan": loop["light_pan"], "light_tilt": loop["light_tilt"]}
 
-    def step(self) -> dict[str, torch.Tensor]:
+    def step(self) -> dict[str, Tensor]:
         """One time step; returns its row of the trajectory (each value ``(A,)``)."""
         command, expected, error_m = self.agent.act()
         row = self._row(command, expected, error_m)
@@ -415,7 +423,7 @@ class Simulation:
         self.motiv, self.error_s, self.error_motiv = self.agent.observe(self.sensory)
         return row
 
-    def _row(self, command: torch.Tensor, expected: torch.Tensor, error_m: torch.Tensor) -> dict[str, torch.Tensor]:
+    def _row(self, command: Tensor, expected: Tensor, error_m: Tensor) -> dict[str, Tensor]:
         """The step's row: ``M(t)`` and its reward, with ``S(t)``, ``Motiv(t)`` and the errors before it."""
         row = dict(zip(MOTOR, command.unbind(-1), strict=True))
         row.update(zip(SENSORY, self.sensory.unbind(-1), strict=True))

@@ -1,0 +1,151 @@
+"""The fast path (selfdev_torch/fast): the same trajectory and state as the eager reference step,
+bit for bit; a population equals its agents run alone; every part it does not implement runs
+eagerly with one line; the ``compile`` key and ``compile_s``."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from selfdev_torch import fast
+from selfdev_torch.fast.prototype import FastSimulation
+from selfdev_torch.run import Simulation, build, run, simulation_for
+from selfdev_torch.types import ConfigError
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def simulate(cfg, mode: str) -> tuple[type, list[dict], dict]:
+    """Every row of ``cfg.steps`` steps with ``compile=mode``, and the state after them."""
+    cfg.compile = mode
+    agent, env, _ = build(cfg)
+    simulation = simulation_for(cfg, agent, env)
+    rows = [simulation.step() for _ in range(cfg.steps)]
+    return type(simulation), rows, simulation.state_dict()
+
+
+def assert_identical(a, b, where: str = "") -> None:
+    """Nested states and rows equal exactly: tensors by value and dtype, the rest by ==."""
+    if isinstance(a, torch.Tensor):
+        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            assert_identical(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_identical(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, where
+
+
+CONFIGS = {
+    # the default loop: prototype x3, 7x7 grid, T=1, all motivations
+    "default": ([], 500),
+    # a memory that fills and is replaced by nearest, a ridge fit, a rollout, random candidates,
+    # rare insertions with moved targets between them, another preset's weights
+    "variants": (
+        [
+            "predictor.capacity=60",
+            "predictor.replace=nearest",
+            "predictor.ridge=0.1",
+            "predictor.every=3",
+            "actuation=random",
+            "actuation.horizon=3",
+            "actuation.candidates=16",
+            "actuation.epsilon=0.1",
+            "experiment=light_stability",
+        ],
+        200,
+    ),
+    "own devices": (["predictor@predictors.m=prototype", "predictors.m.k=5", "predictor.k=2"], 200),
+}
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_fast_step_equals_the_eager_step_bit_for_bit(make_cfg, name):
+    overrides, steps = CONFIGS[name]
+    eager_type, eager_rows, eager_state = simulate(make_cfg(*overrides, steps=steps, agents=4), "false")
+    fast_type, fast_rows, fast_state = simulate(make_cfg(*overrides, steps=steps, agents=4), "auto")
+    assert (eager_type, fast_type) == (Simulation, FastSimulation)
+    for t, (a, b) in enumerate(zip(eager_rows, fast_rows, strict=True)):
+        assert_identical(a, b, f"step {t}")
+    assert_identical(eager_state, fast_state, "state")
+    heads = torch.stack([row["h_pan"] for row in fast_rows])
+    assert heads.std(0).min() > 0  # the heads moved: the comparison is not of idle agents
+
+
+def test_fast_population_agent_equals_its_run_alone(make_cfg):
+    _, population, _ = simulate(make_cfg("seed=5", steps=150, agents=3), "auto")
+    for i in range(3):
+        _, alone, _ = simulate(make_cfg(f"seed={5 + i}", steps=150, agents=1), "auto")
+        for t, (row, own) in enumerate(zip(population, alone, strict=True)):
+            for key, value in own.items():
+                assert torch.equal(row[key][i : i + 1], value), (i, t, key)
+
+
+UNSUPPORTED = {
+    "predictor=elman": "predictor Elman has no fast step",
+    "predictor@predictors.motiv=rls": "predictors.motiv RLS has no fast step",
+    "predictors.s.capacity=50": "predictors capacity differs between Πs and Πmotiv",
+    "actuation.generator._target_=selfdev_torch.actuation.CandidateGenerator": "actuation generator",
+    "+motivation.novelty=1": "motivation key novelty is not implemented there",
+    "+actuation.planner=cem": "actuation key planner is not implemented there",
+    "+predictor.decay=0.1": "predictor key decay is not implemented there",
+}
+
+
+@pytest.mark.parametrize("override", UNSUPPORTED)
+def test_what_the_fast_step_does_not_implement_runs_eagerly(make_cfg, override):
+    overrides = [override]
+    if override.startswith("predictors.s."):
+        overrides.insert(0, "predictor@predictors.s=prototype")
+    cfg = make_cfg(*overrides, agents=1)
+    # a key the code does not know yet (another issue's option) cannot build: build without it
+    agent, env, _ = build(make_cfg(agents=1) if override.startswith("+") else cfg)
+    reason = fast.unsupported(cfg, agent, env)
+    assert reason is not None and reason.startswith(UNSUPPORTED[override]), reason
+
+
+def test_an_unsupported_run_says_so_in_one_line_and_runs_eagerly(make_cfg, capsys):
+    cfg = make_cfg("predictor=elman", agents=1)
+    agent, env, _ = build(cfg)
+    assert type(simulation_for(cfg, agent, env)) is Simulation
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines == ["compile: predictor Elman has no fast step (only Prototype); runs eagerly"]
+
+
+@pytest.mark.parametrize(("value", "mode"), [("auto", "auto"), (True, "true"), (False, "false")])
+def test_compile_key(make_cfg, value, mode):
+    cfg = make_cfg()
+    cfg.compile = value
+    assert fast.compile_mode(cfg) == mode
+
+
+@pytest.mark.parametrize("value", ["maybe", 1, None])
+def test_a_wrong_compile_value_is_named(make_cfg, value):
+    cfg = make_cfg()
+    cfg.compile = value
+    with pytest.raises(ConfigError, match="must be one of auto, true, false") as error:
+        build(cfg)
+    assert error.value.key == "compile"
+
+
+def test_metrics_give_compile_s_and_the_rate_without_it(make_cfg, tmp_path):
+    cfg = make_cfg(steps=30, agents=2)
+    metrics = run(cfg, tmp_path / "run")
+    saved = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert saved["compile_s"] == metrics["compile_s"] > 0
+    assert saved["compile_s"] < saved["wall_s"]
+    # the 29 steps after the first, over the time after it (a fresh run: its session is wall_s)
+    expected = 2 * 29 / (saved["wall_s"] - saved["compile_s"])
+    assert saved["agent_steps_per_s"] == pytest.approx(expected, rel=1e-3)
