@@ -25,6 +25,7 @@ from tqdm import tqdm
 from selfdev_torch import checkpoint, checks, fast, sizes
 from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
+from selfdev_torch.fast.threads import ThreadTuner
 from selfdev_torch.outputs import Recorder, RowStore, as_markdown, log_hparams, save_json
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.rng import AgentRNG
@@ -448,9 +449,20 @@ class Simulation:
         bar = tqdm(
             total=steps, initial=start, unit="step", disable=None if progress else True, mininterval=0.5
         )
+        threads = torch.get_num_threads()
+        try:
+            self._loop(steps, recorder, bar, start, after, ThreadTuner(threads))
+        finally:
+            torch.set_num_threads(threads)  # the tuner's choice ends with the loop
+        bar.close()
+
+    def _loop(
+        self, steps: int, recorder: Recorder, bar: Any, start: int, after: Any, tuner: ThreadTuner
+    ) -> None:
+        """The steps of :meth:`run`; ``threads`` is a ceiling (:class:`ThreadTuner`)."""
         began, shown = time.perf_counter(), 0.0
         for t in range(start, steps):
-            recorder.record(self.step())
+            recorder.record(tuner.step(self.step))
             bar.update(1)
             now = time.perf_counter()
             if not bar.disable and now - shown > 0.5:
@@ -460,4 +472,3 @@ class Simulation:
                 shown = now
             if after is not None and after(t + 1):
                 break
-        bar.close()

@@ -149,3 +149,55 @@ def test_metrics_give_compile_s_and_the_rate_without_it(make_cfg, tmp_path):
     # the 29 steps after the first, over the time after it (a fresh run: its session is wall_s)
     expected = 2 * 29 / (saved["wall_s"] - saved["compile_s"])
     assert saved["agent_steps_per_s"] == pytest.approx(expected, rel=1e-3)
+
+
+def test_grid_clipping_marks_the_same_copies_as_clip_to_reach():
+    from selfdev_torch.actuation import GridCandidates, clip_to_reach
+    from selfdev_torch.fast.prototype import _clip_grid
+    from selfdev_torch.rng import AgentRNG
+
+    rng = AgentRNG.for_population(0, 64)
+    commands = GridCandidates(49).generate(64, rng)
+    low = rng.uniform((2,), -0.2, 0.8).round(decimals=1)  # on grid lines, inside and beyond the range
+    high = low + rng.uniform((2,), 0.0, 0.9).round(decimals=1)
+    clipped, copies = _clip_grid(commands, low, high)
+    expected_clipped, expected_copies = clip_to_reach(commands, low, high)
+    assert torch.equal(clipped, expected_clipped) and torch.equal(copies, expected_copies)
+    assert 0 < copies.sum() < copies.numel()
+
+
+def test_the_thread_tuner_keeps_the_faster_count_and_times_again():
+    from selfdev_torch.fast.threads import ThreadTuner
+
+    threads = torch.get_num_threads()
+    seconds = {2: 3.0, 1: 1.0}  # a busy machine: two threads three times slower
+    now = [0.0]
+
+    def step():
+        now[0] += seconds[torch.get_num_threads()]
+        return torch.get_num_threads()
+
+    tuner = ThreadTuner(2, every=10, trial=3, clock=lambda: now[0])
+    try:
+        used = [tuner.step(step) for _ in range(10)]
+        assert used == [2, 2, 2, 1, 1, 1, 1, 1, 1, 1]  # a trial of each, then the faster
+        seconds.update({2: 0.5})  # the machine is quiet again: the next trial finds it
+        used = [tuner.step(step) for _ in range(10)]
+        assert used == [2, 2, 2, 1, 1, 1, 2, 2, 2, 2]
+        assert [ThreadTuner(1).step(step) for _ in range(3)] == [2, 2, 2]  # one thread: untouched
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_the_trajectory_does_not_depend_on_the_thread_count(make_cfg):
+    """The tuner's premise: each op of the step splits rows over threads, never a sum."""
+    runs = []
+    for threads in (1, 2):
+        cfg = make_cfg(steps=120, agents=64)
+        agent, env, _ = build(cfg)
+        simulation = simulation_for(cfg, agent, env)
+        torch.set_num_threads(threads)
+        runs.append([simulation.step() for _ in range(cfg.steps)])
+    torch.set_num_threads(1)
+    for t, (a, b) in enumerate(zip(*runs, strict=True)):
+        assert_identical(a, b, f"step {t}")

@@ -18,9 +18,11 @@ environment), so the state, checkpoints and outputs are those of the eager run, 
 
 from __future__ import annotations
 
+import math
+
 import torch
 
-from selfdev_torch.actuation import clip_to_reach
+from selfdev_torch.actuation import GridCandidates, clip_to_reach
 from selfdev_torch.predictors import Prototype
 from selfdev_torch.run import Simulation
 from selfdev_torch.types import Tensor
@@ -41,7 +43,9 @@ class FastSimulation(Simulation):
         a, actuation = self.agent, self.agent.actuation
         commands = actuation.generator.generate(a.agents, a.rng)  # (A, N, 2)
         copies = None
-        if actuation.reachable:
+        if actuation.reachable and isinstance(actuation.generator, GridCandidates):
+            commands, copies = _clip_grid(commands, *a.normalisation.reach(a.s))
+        elif actuation.reachable:
             commands, copies = clip_to_reach(commands, *a.normalisation.reach(a.s))
         returns = self._anticipate(commands)
         choice = actuation.select(returns, a.rng, copies)
@@ -88,3 +92,22 @@ def _predict(predictor: Prototype, x: Tensor, found: tuple[Tensor, Tensor] | Non
     if found is None:
         return torch.full((*x.shape[:2], predictor.out_dim), 0.5, device=x.device)
     return predictor._combine(x, *found).clamp(0.0, 1.0)
+
+
+def _clip_grid(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, Tensor]:
+    """:func:`clip_to_reach` of an ``n × n`` grid ``(A, n², 2)`` (pan-major), in ``O(n²)``, not ``O(n⁴)``.
+
+    Clipping acts on each axis alone, so grid point ``(i, j)`` repeats an earlier one exactly
+    when its clipped pan repeats that of a row ``i' < i`` (take ``(i', j)``) or its clipped tilt
+    repeats that of a column ``j' < j`` (take ``(i, j')``); otherwise every point equal to it has
+    ``i' ≥ i`` and ``j' ≥ j``, so it is not earlier.
+    """
+    clipped = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
+    side = math.isqrt(commands.shape[1])
+    grid = clipped.view(-1, side, side, 2)
+    pan, tilt = grid[:, :, 0, 0], grid[:, 0, :, 1]  # (A, n) each
+    earlier = torch.ones(side, side, dtype=torch.bool, device=commands.device).tril(-1)
+    repeats_pan = ((pan[:, :, None] == pan[:, None, :]) & earlier).any(-1)  # (A, n)
+    repeats_tilt = ((tilt[:, :, None] == tilt[:, None, :]) & earlier).any(-1)
+    copies = repeats_pan[:, :, None] | repeats_tilt[:, None, :]
+    return clipped, copies.reshape(commands.shape[0], -1)
