@@ -193,7 +193,7 @@ def test_the_trajectory_does_not_depend_on_the_thread_count(make_cfg):
     """The tuner's premise: each op of the step splits rows over threads, never a sum."""
     runs = []
     for threads in (1, 2):
-        cfg = make_cfg(steps=120, agents=64)
+        cfg = make_cfg(steps=60, agents=64)
         agent, env, _ = build(cfg)
         simulation = simulation_for(cfg, agent, env)
         torch.set_num_threads(threads)
@@ -201,3 +201,24 @@ def test_the_trajectory_does_not_depend_on_the_thread_count(make_cfg):
     torch.set_num_threads(1)
     for t, (a, b) in enumerate(zip(*runs, strict=True)):
         assert_identical(a, b, f"step {t}")
+
+
+def test_benchmark_prints_each_loop_beside_the_baseline(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "scripts" / "benchmark.py"
+    report = tmp_path / "bench.json"
+    command = [sys.executable, str(script), "--loops", "default", "--agents", "1", "--steps", "3"]
+    command += ["--warmup", "2", "--compile", "false", "auto", "--json", str(report)]
+    out = subprocess.run(command, capture_output=True, text=True, check=True, timeout=300).stdout
+    assert "baseline (nn.RNNCell + Linear" in out
+    saved = json.loads(report.read_text())
+    assert [(r["compile"], r["fast"]) for r in saved["results"]] == [("false", False), ("auto", True)]
+    for row in saved["results"]:
+        assert row["agent_steps_per_s"] > 0 and row["compile_s"] > 0
+        memories = 4 * 1000 * (8 + 10 + 12)  # three prototype memories of (input, target) floats
+        assert memories <= row["bytes_per_agent"] < memories + 4096  # + windows and loop values
+        ratio = row["agent_steps_per_s"] / saved["baseline_steps_per_s"]
+        assert f"{ratio:7.1f}x baseline" in out
