@@ -109,7 +109,7 @@ def _predictor_node(cfg: DictConfig, name: str) -> tuple[str, Any]:
 
 
 def _extra_keys(node: Any, allowed: set[str]) -> str | None:
-    keys = {str(key) for key in node.keys()} if isinstance(node, DictConfig) else set()
+    keys = {str(key) for key in node} if isinstance(node, DictConfig) else set()
     extra = sorted(keys - allowed)
     return extra[0] if extra else None
 
