@@ -187,18 +187,20 @@ def run(cfg: DictConfig, out_dir: Path, resume: bool = False) -> dict[str, Any]:
 
 def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Simulation:
     """The loop of a built run: the fast step (:mod:`selfdev_torch.fast`) unless ``compile=false``
-    or the run has a part it does not implement, which it names in one line on stderr."""
-    from selfdev_torch import fast
+    or the run has a part it does not implement. Its ``step_kind`` says which, and why: with
+    ``compile=true`` that line also goes to stderr (one line; errors stay one line too: a
+    warning printed before one would make two, so ``auto`` keeps it to metrics.json)."""
+    mode = fast.compile_mode(cfg)
+    reason = "compile=false" if mode == "false" else fast.unsupported(cfg, agent, env)
+    if reason is None:
+        from selfdev_torch.fast.prototype import FastSimulation
 
-    if fast.compile_mode(cfg) == "false":
-        return Simulation(agent, env)
-    reason = fast.unsupported(cfg, agent, env)
-    if reason is not None:
+        return FastSimulation(agent, env)
+    simulation = Simulation(agent, env)
+    simulation.step_kind = f"eager: {reason}"
+    if mode == "true":
         print(f"compile: {reason}; runs eagerly", file=sys.stderr)
-        return Simulation(agent, env)
-    from selfdev_torch.fast.prototype import FastSimulation
-
-    return FastSimulation(agent, env)
+    return simulation
 
 
 class Interrupted(Exception):
@@ -318,6 +320,7 @@ class Runner:
             "wall_s": self.wall,
             "agent_steps_per_s": self._rate(agents, done - self.start),
             "compile_s": self.first_step_s or 0.0,
+            "step": self.simulation.step_kind,
         }
         if error is not None:
             metrics["error"] = str(error)
@@ -377,6 +380,8 @@ class StopSignals:
 
 class Simulation:
     """The closed loop of one population: agent and environment stepping together (docs/architecture.md)."""
+
+    step_kind = "eager"  # "fast", or "eager: <why>" (simulation_for; metrics.json's "step")
 
     def __init__(self, agent: Agent, env: Environment) -> None:
         self.agent, self.env = agent, env

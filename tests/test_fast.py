@@ -116,12 +116,17 @@ def test_what_the_fast_step_does_not_implement_runs_eagerly(make_cfg, override):
     assert reason is not None and reason.startswith(UNSUPPORTED[override]), reason
 
 
-def test_an_unsupported_run_says_so_in_one_line_and_runs_eagerly(make_cfg, capsys):
-    cfg = make_cfg("predictor=elman", agents=1)
+def test_an_unsupported_run_says_why_and_runs_eagerly(make_cfg, capsys, tmp_path):
+    why = "predictor Elman has no fast step (only Prototype)"
+    cfg = make_cfg("predictor=elman", "compile=true", agents=1)
     agent, env, _ = build(cfg)
-    assert type(simulation_for(cfg, agent, env)) is Simulation
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert lines == ["compile: predictor Elman has no fast step (only Prototype); runs eagerly"]
+    simulation = simulation_for(cfg, agent, env)
+    assert type(simulation) is Simulation and simulation.step_kind == f"eager: {why}"
+    assert capsys.readouterr().err.strip().splitlines() == [f"compile: {why}; runs eagerly"]
+    cfg = make_cfg("predictor=elman", "predictor.warmup=2", steps=3, agents=1)  # auto: metrics.json
+    run(cfg, tmp_path / "run")
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["step"] == f"eager: {why}"
+    assert capsys.readouterr().err == ""
 
 
 @pytest.mark.parametrize(("value", "mode"), [("auto", "auto"), (True, "true"), (False, "false")])
@@ -145,6 +150,7 @@ def test_metrics_give_compile_s_and_the_rate_without_it(make_cfg, tmp_path):
     metrics = run(cfg, tmp_path / "run")
     saved = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert saved["compile_s"] == metrics["compile_s"] > 0
+    assert saved["step"] == "fast"
     assert saved["compile_s"] < saved["wall_s"]
     # the 29 steps after the first, over the time after it (a fresh run: its session is wall_s)
     expected = 2 * 29 / (saved["wall_s"] - saved["compile_s"])

@@ -31,6 +31,8 @@ from selfdev_torch.types import Tensor
 class FastSimulation(Simulation):
     """:class:`Simulation` whose step is the fused prototype step (same rows, same state)."""
 
+    step_kind = "fast"
+
     def step(self) -> dict[str, Tensor]:
         command, expected, error_m = self._act()
         row = self._row(command, expected, error_m)
