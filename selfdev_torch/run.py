@@ -8,7 +8,6 @@ from __future__ import annotations
 import functools
 import inspect
 import signal
-import sys
 import tempfile
 import threading
 import time
@@ -25,6 +24,7 @@ from tqdm import tqdm
 from selfdev_torch import checkpoint, checks, fast, sizes
 from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
+from selfdev_torch.fast.dispatch import agent_steps_per_s, simulation_for
 from selfdev_torch.fast.threads import ThreadTuner
 from selfdev_torch.outputs import Recorder, RowStore, as_markdown, log_hparams, save_json
 from selfdev_torch.predictors.base import Devices
@@ -185,24 +185,6 @@ def run(cfg: DictConfig, out_dir: Path, resume: bool = False) -> dict[str, Any]:
     return Runner(cfg, agent, env, Path(out_dir), resume).run()
 
 
-def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Simulation:
-    """The loop of a built run: the fast step (:mod:`selfdev_torch.fast`) unless ``compile=false``
-    or the run has a part it does not implement. Its ``step_kind`` says which, and why: with
-    ``compile=true`` that line also goes to stderr (one line; errors stay one line too: a
-    warning printed before one would make two, so ``auto`` keeps it to metrics.json)."""
-    mode = fast.compile_mode(cfg)
-    reason = "compile=false" if mode == "false" else fast.unsupported(cfg, agent, env)
-    if reason is None:
-        from selfdev_torch.fast.prototype import FastSimulation
-
-        return FastSimulation(agent, env)
-    simulation = Simulation(agent, env)
-    simulation.step_kind = f"eager: {reason}"
-    if mode == "true":
-        print(f"compile: {reason}; runs eagerly", file=sys.stderr)
-    return simulation
-
-
 class Interrupted(Exception):
     """The run stopped on SIGINT or SIGTERM after saving its outputs and a checkpoint."""
 
@@ -312,13 +294,14 @@ class Runner:
         """
         unsaved, agents = self.recorder.unsaved, self.simulation.agent.agents
         done = self.recorder.done + (0 if unsaved is None else len(unsaved))
+        rate = agent_steps_per_s(agents, done - self.start, self.session, self.first_step_s)
         metrics: dict[str, Any] = {
             "status": status,
             "steps": self.cfg.steps,
             "steps_done": done,
             "agents": agents,
             "wall_s": self.wall,
-            "agent_steps_per_s": self._rate(agents, done - self.start),
+            "agent_steps_per_s": rate,
             "compile_s": self.first_step_s or 0.0,
             "step": self.simulation.step_kind,
         }
@@ -333,12 +316,6 @@ class Runner:
         except OSError as failure:
             raise OutputError(self._rescue(failure, metrics)) from None
         return metrics
-
-    def _rate(self, agents: int, steps: int) -> float:
-        """Agent-steps/s of this session, the first step (``compile_s``) left out when others followed."""
-        if self.first_step_s is None or steps < 2:
-            return agents * steps / max(self.session, 1e-9)
-        return agents * (steps - 1) / max(self.session - self.first_step_s, 1e-9)
 
     def _rescue(self, failure: OSError, metrics: dict[str, Any]) -> str:
         """Saves the steps done outside the unwritable folder; returns the line saying where."""
@@ -430,7 +407,6 @@ class Simulation:
         return row
 
     def _row(self, command: Tensor, expected: Tensor, error_m: Tensor) -> dict[str, Tensor]:
-        """The step's row: ``M(t)`` and its reward, with ``S(t)``, ``Motiv(t)`` and the errors before it."""
         row = dict(zip(MOTOR, command.unbind(-1), strict=True))
         row.update(zip(SENSORY, self.sensory.unbind(-1), strict=True))
         row.update(self.light)
@@ -455,25 +431,20 @@ class Simulation:
             total=steps, initial=start, unit="step", disable=None if progress else True, mininterval=0.5
         )
         threads = torch.get_num_threads()
+        tuner = ThreadTuner(threads)  # `threads` is a ceiling: never slower than one thread
+        began, shown = time.perf_counter(), 0.0
         try:
-            self._loop(steps, recorder, bar, start, after, ThreadTuner(threads))
+            for t in range(start, steps):
+                recorder.record(tuner.step(self.step))
+                bar.update(1)
+                now = time.perf_counter()
+                if not bar.disable and now - shown > 0.5:
+                    bar.set_postfix_str(
+                        f"{self.agent.agents * (t + 1 - start) / (now - began):,.0f} agent-steps/s"
+                    )
+                    shown = now
+                if after is not None and after(t + 1):
+                    break
         finally:
             torch.set_num_threads(threads)  # the tuner's choice ends with the loop
         bar.close()
-
-    def _loop(
-        self, steps: int, recorder: Recorder, bar: Any, start: int, after: Any, tuner: ThreadTuner
-    ) -> None:
-        """The steps of :meth:`run`; ``threads`` is a ceiling (:class:`ThreadTuner`)."""
-        began, shown = time.perf_counter(), 0.0
-        for t in range(start, steps):
-            recorder.record(tuner.step(self.step))
-            bar.update(1)
-            now = time.perf_counter()
-            if not bar.disable and now - shown > 0.5:
-                bar.set_postfix_str(
-                    f"{self.agent.agents * (t + 1 - start) / (now - began):,.0f} agent-steps/s"
-                )
-                shown = now
-            if after is not None and after(t + 1):
-                break

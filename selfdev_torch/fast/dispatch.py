@@ -1,0 +1,40 @@
+"""The choice of the step for a built run: the fast step where it is supported, else eager."""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from omegaconf import DictConfig
+
+from selfdev_torch.agent import Agent
+from selfdev_torch.envs.base import Environment
+from selfdev_torch.fast.support import compile_mode, unsupported
+
+
+def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
+    """The loop of a built run: the fast step (:mod:`selfdev_torch.fast`) unless ``compile=false``
+    or the run has a part it does not implement. Its ``step_kind`` says which, and why: with
+    ``compile=true`` that line also goes to stderr (one line; errors stay one line too: a
+    warning printed before one would make two, so ``auto`` keeps it to metrics.json)."""
+    mode = compile_mode(cfg)
+    reason = "compile=false" if mode == "false" else unsupported(cfg, agent, env)
+    if reason is None:
+        from selfdev_torch.fast.prototype import FastSimulation
+
+        return FastSimulation(agent, env)
+    from selfdev_torch.run import Simulation  # run.py imports this module
+
+    simulation = Simulation(agent, env)
+    simulation.step_kind = f"eager: {reason}"
+    if mode == "true":
+        print(f"compile: {reason}; runs eagerly", file=sys.stderr)
+    return simulation
+
+
+def agent_steps_per_s(agents: int, steps: int, seconds: float, first_step_s: float | None) -> float:
+    """The rate of ``steps`` steps over ``seconds``, the first step (``compile_s``) left out when
+    others followed it."""
+    if first_step_s is None or steps < 2:
+        return agents * steps / max(seconds, 1e-9)
+    return agents * (steps - 1) / max(seconds - first_step_s, 1e-9)
