@@ -177,24 +177,26 @@ def test_the_thread_tuner_keeps_the_faster_count_and_times_again():
 
     threads = torch.get_num_threads()
     seconds = {2: 3.0, 1: 1.0}  # a busy machine: two threads three times slower
-    now = [0.0]
+    now, full = [0.0], [False]
 
     def step():
         now[0] += seconds[torch.get_num_threads()]
         return torch.get_num_threads()
 
-    tuner = ThreadTuner(2, every=10, trial=3, clock=lambda: now[0])
+    tuner = ThreadTuner(2, every=4, trial=3, clock=lambda: now[0], full=lambda: full[0])
     try:
-        used = [tuner.step(step) for _ in range(10)]
-        assert used == [2, 2, 2, 1, 1, 1, 1, 1, 1, 1]  # a trial of each, then the faster
+        # one-thread trial, one two-thread step (already slower: the trial stops), 4 steps
+        assert [tuner.step(step) for _ in range(8)] == [1, 1, 1, 2, 1, 1, 1, 1]
         seconds.update({2: 0.5})  # the machine is quiet again: the next trial finds it
-        used = [tuner.step(step) for _ in range(10)]
-        assert used == [2, 2, 2, 1, 1, 1, 2, 2, 2, 2]
-        assert [ThreadTuner(1).step(step) for _ in range(3)] == [2, 2, 2]  # one thread: untouched
+        assert [tuner.step(step) for _ in range(6 + 4)] == [1, 1, 1, 2, 2, 2] + [2] * 4
+        full[0] = True  # the machine is full: one thread, without a trial
+        assert [tuner.step(step) for _ in range(3)] == [1, 1, 1]
+        assert [ThreadTuner(1).step(step) for _ in range(3)] == [1, 1, 1]  # one thread: untouched
     finally:
         torch.set_num_threads(threads)
 
 
+@pytest.mark.slow
 def test_the_trajectory_does_not_depend_on_the_thread_count(make_cfg):
     """The tuner's premise: each op of the step splits rows over threads, never a sum."""
     runs = []

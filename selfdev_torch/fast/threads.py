@@ -1,16 +1,23 @@
-"""``threads`` as a ceiling: the loop keeps whichever of 1 and ``threads`` intra-op threads is
-faster, timed on its own steps, so that ``threads=2`` is never slower than ``threads=1``.
+"""``threads`` as a ceiling: the loop uses 1 or ``threads`` intra-op threads, whichever is faster
+now, so that ``threads=2`` is never slower than ``threads=1``.
 
 Why: the per-step tensors are small, and an intra-op parallel region waits for its slowest
-thread. On a busy machine a thread is often descheduled, and 2 threads ran 4-6x slower than 1
-(README "Speed"); on an idle one, a large population gains from them. The load changes during a
-run, so the choice is timed again every ``every`` steps. The numbers do not depend on it: every
-op of the step splits its work over rows, never inside a sum (tests/test_fast.py checks 1 and 2
-threads give the same trajectory).
+thread. On a busy machine a thread is often descheduled for a time slice: with 2 threads on
+the busy 2-core development machine, one agent's step of the default loop took 30-60 ms
+instead of 1 ms, and 256 agents' steps ran 3x slower. So:
+
+- while the machine is full (1-minute load average at least its cores), one thread, untimed;
+- otherwise a trial: a few steps with one thread, then with ``threads``, stopped at its first
+  step if that one is already slower than the one-thread steps; the faster count is kept;
+- the trial comes again after ``every`` steps, twice as long after each trial one thread won.
+
+The numbers do not depend on the choice: every op of the step splits its work over rows, never
+inside a sum (tests/test_fast.py checks 1 and 2 threads give the same trajectory).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from statistics import median
@@ -21,14 +28,23 @@ import torch
 T = TypeVar("T")
 
 
+def machine_is_full() -> bool:
+    """The 1-minute load average is at least the number of cores (False where unknown)."""
+    try:
+        return os.getloadavg()[0] >= (os.cpu_count() or 1)
+    except OSError:
+        return False
+
+
 class ThreadTuner:
-    """Times ``trial`` steps with each thread count every ``every`` steps; keeps the faster.
+    """Chooses 1 or ``threads`` intra-op threads for each step (see the module's doc).
 
     Args:
         threads: the most threads to use (the run's ``threads``); 1 turns the tuner off.
-        every: steps between trials.
+        every: steps before the next trial; doubled after each trial one thread won, up to
+            ``32 * every``.
         trial: steps timed with each count (their median counts, so one slow step does not).
-        clock: seconds, for tests.
+        clock: seconds; full: whether the machine is full now; both for tests.
     """
 
     def __init__(
@@ -37,28 +53,42 @@ class ThreadTuner:
         every: int = 500,
         trial: int = 3,
         clock: Callable[[], float] = time.perf_counter,
+        full: Callable[[], bool] = machine_is_full,
     ) -> None:
-        self.choices = (threads, 1) if threads > 1 else (1,)
-        self.every, self.trial, self.clock = max(every, 2 * trial), trial, clock
-        self.times: list[list[float]] = [[] for _ in self.choices]
-        self.chosen = threads
-        self.steps = 0  # steps run through the tuner
+        self.threads, self.every, self.trial = threads, every, trial
+        self.clock, self.full = clock, full
+        self.wait, self.interval = 0, every  # steps until the next trial; the next wait
+        self.single: list[float] = []  # the trial's one-thread step times
+        self.multi: list[float] = []  # its `threads` step times
+        self.chosen = 1
 
     def step(self, step: Callable[[], T]) -> T:
-        """Runs ``step()`` with the thread count of this point of the schedule: a trial of each
-        count when the tuner starts and every ``every`` steps after, the faster count between."""
-        phase = self.steps % self.every
-        self.steps += 1
-        slot = phase // self.trial
-        if len(self.choices) == 1 or slot >= len(self.choices):
+        """Runs ``step()`` with the thread count of this point of the schedule."""
+        if self.threads == 1:
             return step()
-        torch.set_num_threads(self.choices[slot])
+        if self.wait > 0:
+            self.wait -= 1
+            return step()
+        if not self.single and self.full():
+            self._keep(1)
+            return step()
+        timing = self.single if len(self.single) < self.trial else self.multi
+        torch.set_num_threads(1 if timing is self.single else self.threads)
         began = self.clock()
         result = step()
-        self.times[slot].append(self.clock() - began)
-        if phase == len(self.choices) * self.trial - 1:  # the trial's last step
-            medians = [median(times) for times in self.times]
-            self.chosen = self.choices[medians.index(min(medians))]
-            self.times = [[] for _ in self.choices]
-            torch.set_num_threads(self.chosen)
+        timing.append(self.clock() - began)
+        if timing is self.multi:
+            hopeless = min(self.multi) >= median(self.single)  # its best step is already slower
+            if hopeless or len(self.multi) == self.trial:
+                won = not hopeless and median(self.multi) < median(self.single)
+                self._keep(self.threads if won else 1)
         return result
+
+    def _keep(self, threads: int) -> None:
+        """Uses ``threads`` until the next trial."""
+        self.chosen, self.single, self.multi = threads, [], []
+        self.interval = self.every if threads > 1 else self.interval
+        self.wait = self.interval
+        if threads == 1:
+            self.interval = min(2 * self.interval, 32 * self.every)
+        torch.set_num_threads(threads)
