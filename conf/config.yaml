@@ -18,10 +18,11 @@ steps: 1000          # time steps t of the run
 agents: 1            # independent agents A; agent i is seeded with seed + i (docs/architecture.md)
 seed: 0              # seed of agent 0
 device: cpu          # cpu, cuda or cuda:<index>
-compile: auto        # auto/true: the fast step where the run's parts allow it (selfdev_torch/fast; else one
-                     # line says why and the run is eager); false: the eager step, the reference
-threads: 1           # torch CPU threads; the per-step tensors are small, so 1 is fastest up to a
-                     # few hundred agents and never fights a busy machine (null: torch's default)
+compile: auto        # auto/true: the fast step where the run's parts allow it (selfdev_torch/fast; else the
+                     # run is eager and metrics.json's `step` says why); false: the eager step, the reference
+threads: 1           # torch CPU threads, a ceiling: the loop uses one while more would be slower (README
+                     # "Speed"); the per-step tensors are small, so 1 is fastest up to a few hundred agents
+                     # (null: torch's default)
 
 log:
   flush_every: 100   # steps between NaN checks / TensorBoard flushes / rows written to the run folder
