@@ -69,13 +69,17 @@ CONFIGS = {
     ),
     "own devices": (["predictor@predictors.m=prototype", "predictors.m.k=5", "predictor.k=2"], 200),
 }
+AGENTS = {"clipped grid": 24}  # enough agents for the O(n²) grid clipping (fast.prototype.GRID_PAIRS)
+# a head range of a few commands: most candidates are clipped onto copies at every step
+CONFIGS["clipped grid"] = (["env.pan_limits=[-4,4]", "env.tilt_limits=[-2,2]"], 150)
 
 
 @pytest.mark.parametrize("name", CONFIGS)
 def test_fast_step_equals_the_eager_step_bit_for_bit(make_cfg, name):
     overrides, steps = CONFIGS[name]
-    eager_type, eager_rows, eager_state = simulate(make_cfg(*overrides, steps=steps, agents=4), "false")
-    fast_type, fast_rows, fast_state = simulate(make_cfg(*overrides, steps=steps, agents=4), "auto")
+    agents = AGENTS.get(name, 4)
+    eager_type, eager_rows, eager_state = simulate(make_cfg(*overrides, steps=steps, agents=agents), "false")
+    fast_type, fast_rows, fast_state = simulate(make_cfg(*overrides, steps=steps, agents=agents), "auto")
     assert (eager_type, fast_type) == (Simulation, FastSimulation)
     for t, (a, b) in enumerate(zip(eager_rows, fast_rows, strict=True)):
         assert_identical(a, b, f"step {t}")

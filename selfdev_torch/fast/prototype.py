@@ -27,6 +27,8 @@ from selfdev_torch.predictors import Prototype
 from selfdev_torch.run import Simulation
 from selfdev_torch.types import Tensor
 
+GRID_PAIRS = 50_000  # above it (~20 agents of a 7 x 7 grid), _clip_grid is the faster (measured)
+
 
 class FastSimulation(Simulation):
     """:class:`Simulation` whose step is the fused prototype step (same rows, same state)."""
@@ -45,7 +47,8 @@ class FastSimulation(Simulation):
         a, actuation = self.agent, self.agent.actuation
         commands = actuation.generator.generate(a.agents, a.rng)  # (A, N, 2)
         copies = None
-        if actuation.reachable and isinstance(actuation.generator, GridCandidates):
+        pairs = a.agents * commands.shape[1] ** 2  # clip_to_reach's comparisons: few ops, but O(N²)
+        if actuation.reachable and isinstance(actuation.generator, GridCandidates) and pairs > GRID_PAIRS:
             commands, copies = _clip_grid(commands, *a.normalisation.reach(a.s))
         elif actuation.reachable:
             commands, copies = clip_to_reach(commands, *a.normalisation.reach(a.s))
