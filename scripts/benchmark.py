@@ -1,76 +1,76 @@
-"""Speed of the agent-environment loop, in agent-steps per second.
+"""Speed of the agent-environment loop, beside a plain eager baseline timed in the same run.
 
-    python scripts/benchmark.py                       # Elman x3, N=25, T=5, agents 1 and 256
-    python scripts/benchmark.py --agents 1 64 1024 --steps 200 --device cuda
-    python scripts/benchmark.py --override predictor=prototype
+    python scripts/benchmark.py                          # Elman x3 (N=25, T=5) and the default loop
+    python scripts/benchmark.py --agents 1 256 --threads 1 2
+    python scripts/benchmark.py --loops default --compile false true
+    python scripts/benchmark.py --profile                # where the project's step spends its time
 
-Each configuration is built from the real Hydra config, warmed up for a few steps, then timed
-over ``--steps`` steps (no TensorBoard, no files). The last line of each configuration gives
-agent-steps/s; ``--json PATH`` also writes the figures to a file.
+The baseline is the loop a user writes first, not the project's step
+(selfdev_torch/fast/bench.py): one agent, ``nn.RNNCell`` plus ``nn.Linear`` for each of Πm, Πs,
+Πmotiv, Adam through autograd, N=25, T=5, one agent after another. Each project configuration is
+built from the real Hydra config, warmed up, then timed over ``--steps`` steps (no TensorBoard, no files), and
+printed with its ratio to the baseline, its memory per agent (the agent's state) and
+``compile_s`` (the time to its first step). The machine is shared: read the ratios, and the
+load printed at the top.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import time
+import os
 from pathlib import Path
 
 import torch
 
-from selfdev_torch.config import compose_config
-from selfdev_torch.outputs import Recorder
-from selfdev_torch.run import Simulation, build
+from selfdev_torch.fast.bench import measure, time_baseline
 
-PAPER_LOOP = ["predictor=elman", "actuation.candidates=25", "actuation.horizon=5"]
-
-
-def measure(overrides: list[str], agents: int, steps: int, warmup: int, device: str) -> float:
-    """Agent-steps/s of ``steps`` steps after ``warmup`` untimed ones."""
-    cfg = compose_config([*overrides, f"agents={agents}", f"steps={warmup + steps}", f"device={device}"])
-    agent, env, dev = build(cfg)
-    recorder = Recorder(agents, warmup + steps, dev, cfg.log.flush_every)
-    sim = Simulation(agent, env)
-    sim.run(warmup, recorder, progress=False)
-    if dev.type == "cuda":
-        torch.cuda.synchronize()
-    start = time.perf_counter()
-    sim.run(steps, recorder, progress=False)
-    recorder.flush()
-    if dev.type == "cuda":
-        torch.cuda.synchronize()
-    return agents * steps / (time.perf_counter() - start)
+LOOPS = {
+    "elman": ["predictor=elman", "actuation.candidates=25", "actuation.horizon=5"],
+    "default": [],  # prototype x3, 7x7 grid, T=1
+}
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    raw = argparse.RawDescriptionHelpFormatter
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=raw)
+    parser.add_argument("--loops", nargs="+", default=list(LOOPS), choices=list(LOOPS), help="loops to time")
     parser.add_argument("--agents", type=int, nargs="+", default=[1, 256], help="population sizes to time")
+    parser.add_argument("--threads", type=int, nargs="+", default=[1], help="torch CPU threads to time")
+    parser.add_argument("--compile", nargs="+", default=["auto"], help="values of the compile key to time")
     parser.add_argument("--steps", type=int, default=300, help="timed steps per configuration")
     parser.add_argument("--warmup", type=int, default=20, help="untimed steps before timing")
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (config default: 1)")
     parser.add_argument("--override", nargs="*", default=[], help="extra Hydra overrides")
+    parser.add_argument("--profile", action="store_true", help="cProfile the timed steps (slows them)")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = parser.parse_args()
-    overrides = PAPER_LOOP + args.override + ([f"threads={args.threads}"] if args.threads else [])
-    print(f"loop: {' '.join(overrides)} | device {args.device} | torch {torch.__version__}")
-    results = {}
-    for agents in args.agents:
-        rate = measure(overrides, agents, args.steps, args.warmup, args.device)
-        results[agents] = rate
-        print(
-            f"agents={agents:5d}: {rate:12,.0f} agent-steps/s  ({rate / agents:8,.1f} steps/s, "
-            f"{torch.get_num_threads()} threads)"
-        )
+    load = os.getloadavg()[0]
+    print(f"torch {torch.__version__} | device {args.device} | {os.cpu_count()} CPUs | load {load:.2f}")
+    torch.set_num_threads(1)
+    baseline = time_baseline(args.steps, args.warmup)
+    print(f"baseline (nn.RNNCell + Linear, autograd, one agent at a time): {baseline:,.0f} agent-steps/s")
+    results = []
+    for loop in args.loops:
+        for compile_value in args.compile:
+            for threads in args.threads:
+                for agents in args.agents:
+                    overrides = [*LOOPS[loop], *args.override, f"device={args.device}"]
+                    overrides += [f"threads={threads}", f"compile={compile_value}"]
+                    row = measure(overrides, agents, args.steps, args.warmup, args.profile)
+                    row.update(loop=loop, agents=agents, threads=threads, compile=compile_value)
+                    results.append(row)
+                    rate = row["agent_steps_per_s"]
+                    print(
+                        f"{loop:8s} compile={compile_value:5s} fast={row['fast']!s:5s} threads={threads} "
+                        f"agents={agents:5d}: {rate:10,.0f} agent-steps/s ({rate / agents:8,.1f} steps/s) "
+                        f"{rate / baseline:7.1f}x baseline | {row['bytes_per_agent'] / 1024:7.1f} KiB/agent "
+                        f"| compile_s {row['compile_s']:.2f}"
+                    )
     if args.json:
-        args.json.write_text(
-            json.dumps(
-                {"overrides": overrides, "device": args.device, "agent_steps_per_s": results}, indent=2
-            )
-            + "\n"
-        )
+        report = {"baseline_steps_per_s": baseline, "load": load, "torch": torch.__version__}
+        report["results"] = results
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -21,13 +21,22 @@ from hydra.errors import InstantiationException
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from selfdev_torch import checkpoint, checks, sizes
+from selfdev_torch import checkpoint, checks, fast, sizes
 from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
+from selfdev_torch.fast.dispatch import agent_steps_per_s, simulation_for
+from selfdev_torch.fast.threads import ThreadTuner
 from selfdev_torch.outputs import Recorder, RowStore, as_markdown, log_hparams, save_json
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.rng import AgentRNG
-from selfdev_torch.types import MOTOR, SENSORY, TRAJECTORY_KEYS, ConfigError, NonFiniteError
+from selfdev_torch.types import (
+    MOTOR,
+    SENSORY,
+    TRAJECTORY_KEYS,
+    ConfigError,
+    NonFiniteError,
+    Tensor,
+)
 
 
 def resolve_device(value: Any) -> torch.device:
@@ -80,6 +89,7 @@ def check_sizes(cfg: DictConfig) -> torch.device:
         raise ConfigError("seed", f"must be an integer in [0, {MAX_SEED - agents + 1}] with agents={agents}")
     checks.integer("log.flush_every", OmegaConf.select(cfg, "log.flush_every"), 1)  # capped at steps
     checkpoint_every(cfg)
+    fast.compile_mode(cfg)
     device = resolve_device(cfg.get("device"))
     sizes.check(cfg, device)
     return device
@@ -193,7 +203,7 @@ class Runner:
         from torch.utils.tensorboard import SummaryWriter  # slow import: only once the config is good
 
         self.cfg, self.folder = cfg, folder
-        self.simulation = Simulation(agent, env)
+        self.simulation = simulation_for(cfg, agent, env)
         self.store = RowStore(folder, self.simulation.keys)
         self.start, self.wall_before = 0, 0.0
         if resume:
@@ -226,6 +236,7 @@ class Runner:
 
     def run(self) -> dict[str, Any]:
         stop = StopSignals()
+        self.first_step_s: float | None = None
         error: Exception | None = None
         self.started = started = time.perf_counter()
         try:
@@ -257,6 +268,8 @@ class Runner:
         """Called after each step with the steps done: checkpoints; True stops the loop."""
 
         def after(done: int) -> bool:
+            if self.first_step_s is None:  # compile_s: any compilation happens in the first step
+                self.first_step_s = time.perf_counter() - self.started
             if self.every and done % self.every == 0 and done < self.cfg.steps:
                 self.recorder.flush()
                 self._checkpoint()
@@ -280,13 +293,16 @@ class Runner:
         """
         unsaved, agents = self.recorder.unsaved, self.simulation.agent.agents
         done = self.recorder.done + (0 if unsaved is None else len(unsaved))
+        rate = agent_steps_per_s(agents, done - self.start, self.session, self.first_step_s)
         metrics: dict[str, Any] = {
             "status": status,
             "steps": self.cfg.steps,
             "steps_done": done,
             "agents": agents,
             "wall_s": self.wall,
-            "agent_steps_per_s": agents * (done - self.start) / max(self.session, 1e-9),
+            "agent_steps_per_s": rate,
+            "compile_s": self.first_step_s or 0.0,
+            "step": self.simulation.step_kind,
         }
         if error is not None:
             metrics["error"] = str(error)
@@ -341,6 +357,8 @@ class StopSignals:
 class Simulation:
     """The closed loop of one population: agent and environment stepping together (docs/architecture.md)."""
 
+    step_kind = "eager"  # "fast", or "eager: <why>" (simulation_for; metrics.json's "step")
+
     def __init__(self, agent: Agent, env: Environment) -> None:
         self.agent, self.env = agent, env
         self.rng = agent.root_rng.child("environment")  # the agent's root stream, built once
@@ -380,17 +398,21 @@ class Simulation:
         self.error_s, self.error_motiv = loop["error_s"], loop["error_motiv"]
         self.light = dict(loop["truth"])
 
-    def step(self) -> dict[str, torch.Tensor]:
+    def step(self) -> dict[str, Tensor]:
         """One time step; returns its row of the trajectory (each value ``(A,)``)."""
         command, expected, error_m = self.agent.act()
+        row = self._row(command, expected, error_m)
+        self.sensory, self.light = self.env.step(command)
+        self.motiv, self.error_s, self.error_motiv = self.agent.observe(self.sensory)
+        return row
+
+    def _row(self, command: Tensor, expected: Tensor, error_m: Tensor) -> dict[str, Tensor]:
         row = dict(zip(MOTOR, command.unbind(-1), strict=True))
         row.update(zip(SENSORY, self.sensory.unbind(-1), strict=True))
         row.update(self.light)
         row.update(zip(self.agent.motivation.variables, self.motiv.unbind(-1), strict=True))
         row.update(reward=expected, error_m=error_m, error_s=self.error_s, error_motiv=self.error_motiv)
         row.update(self.agent.disagreement())
-        self.sensory, self.light = self.env.step(command)
-        self.motiv, self.error_s, self.error_motiv = self.agent.observe(self.sensory)
         return row
 
     def run(
@@ -408,16 +430,21 @@ class Simulation:
         bar = tqdm(
             total=steps, initial=start, unit="step", disable=None if progress else True, mininterval=0.5
         )
+        threads = torch.get_num_threads()
+        tuner = ThreadTuner(threads)  # `threads` is a ceiling: never slower than one thread
         began, shown = time.perf_counter(), 0.0
-        for t in range(start, steps):
-            recorder.record(self.step())
-            bar.update(1)
-            now = time.perf_counter()
-            if not bar.disable and now - shown > 0.5:
-                bar.set_postfix_str(
-                    f"{self.agent.agents * (t + 1 - start) / (now - began):,.0f} agent-steps/s"
-                )
-                shown = now
-            if after is not None and after(t + 1):
-                break
+        try:
+            for t in range(start, steps):
+                recorder.record(tuner.step(self.step))
+                bar.update(1)
+                now = time.perf_counter()
+                if not bar.disable and now - shown > 0.5:
+                    bar.set_postfix_str(
+                        f"{self.agent.agents * (t + 1 - start) / (now - began):,.0f} agent-steps/s"
+                    )
+                    shown = now
+                if after is not None and after(t + 1):
+                    break
+        finally:
+            torch.set_num_threads(threads)  # the tuner's choice ends with the loop
         bar.close()

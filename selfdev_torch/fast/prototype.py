@@ -1,0 +1,118 @@
+"""The fast step of the prototype loop: the same numbers as the eager step, fewer searches.
+
+The eager step (:meth:`Agent.act`, :meth:`Agent.observe`) makes seven neighbour searches a step:
+Πm advanced over SM(t−1), Πs, Πm and Πmotiv predicting every candidate, and the three learns.
+Prototypes are stateless, and Πs and Πmotiv always see the same inputs and store the same
+inputs in the same slots (:mod:`selfdev_torch.fast.support` checks their memories are
+configured alike), so here:
+
+- Πm's advance is skipped (its state is ``None`` either way);
+- at each rollout step one search of Πmotiv's memory serves Πmotiv and Πs; at the last step
+  only Πmotiv's prediction reaches the reward (eq 15), so Πs and Πm do not predict there;
+- one search serves Πs's and Πmotiv's learns (made before either stores the new pair).
+
+Everything else calls the agent's own parts (generator, clipping, reward, selection, motivation,
+environment), so the state, checkpoints and outputs are those of the eager run, bit for bit
+(tests/test_fast.py). With ``T = 1`` a step makes three searches instead of seven.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from selfdev_torch.actuation import GridCandidates, clip_to_reach
+from selfdev_torch.predictors import Prototype
+from selfdev_torch.run import Simulation
+from selfdev_torch.types import Tensor
+
+GRID_PAIRS = 50_000  # above it (~20 agents of a 7 x 7 grid), _clip_grid is the faster (measured)
+
+
+class FastSimulation(Simulation):
+    """:class:`Simulation` whose step is the fused prototype step (same rows, same state)."""
+
+    step_kind = "fast"
+
+    def step(self) -> dict[str, Tensor]:
+        command, expected, error_m = self._act()
+        row = self._row(command, expected, error_m)
+        self.sensory, self.light = self.env.step(command)
+        self.motiv, self.error_s, self.error_motiv = self._observe(self.sensory)
+        return row
+
+    def _act(self) -> tuple[Tensor, Tensor, Tensor]:
+        """:meth:`Agent.act` for stateless prototype devices."""
+        a, actuation = self.agent, self.agent.actuation
+        commands = actuation.generator.generate(a.agents, a.rng)  # (A, N, 2)
+        copies = None
+        pairs = a.agents * commands.shape[1] ** 2  # clip_to_reach's comparisons: few ops, but O(N²)
+        if actuation.reachable and isinstance(actuation.generator, GridCandidates) and pairs > GRID_PAIRS:
+            commands, copies = _clip_grid(commands, *a.normalisation.reach(a.s))
+        elif actuation.reachable:
+            commands, copies = clip_to_reach(commands, *a.normalisation.reach(a.s))
+        returns = self._anticipate(commands)
+        choice = actuation.select(returns, a.rng, copies)
+        agent = torch.arange(a.agents, device=a.device)
+        command, expected = commands[agent, choice], returns[agent, choice]
+        if a.sm_previous is None:
+            error_m = torch.ones(a.agents, device=a.device)
+        else:
+            error_m = a.predictors.m.learn_from(a.sm_previous, command, a.predictors.m.search(a.sm_previous))
+        a.sm = torch.cat([command, a.s], dim=-1)
+        return a.normalisation.motor_units(command), expected, error_m
+
+    def _anticipate(self, commands: Tensor) -> Tensor:
+        """:meth:`Actuation.anticipate` (eq 15) with one search per rollout step for Πs and Πmotiv."""
+        a = self.agent
+        pm, ps, pmotiv = a.predictors
+        x = torch.cat([commands, a.s[:, None, :].expand(-1, commands.shape[1], -1)], dim=-1)
+        previous = a.motiv[:, None, :].expand(-1, commands.shape[1], -1)
+        total = torch.zeros(commands.shape[:2], device=commands.device)
+        horizon = a.actuation.horizon
+        for step in range(horizon):
+            found = pmotiv._nearest(x) if pmotiv.count else None
+            motiv_hat = _predict(pmotiv, x, found)
+            total = total + a.actuation.reward(motiv_hat, previous)
+            if step + 1 < horizon:
+                s_hat, m_hat = _predict(ps, x, found), _predict(pm, x, pm._nearest(x) if pm.count else None)
+                previous, x = motiv_hat, torch.cat([m_hat, s_hat], dim=-1)
+        return total
+
+    def _observe(self, sensory: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """:meth:`Agent.observe` with one search for the learns of Πs and Πmotiv."""
+        a = self.agent
+        s_next = a.normalisation.sensory(sensory)
+        found = a.predictors.motiv.search(a.sm)  # the memory Πs's holds too, before either learns
+        error_s = a.predictors.s.learn_from(a.sm, s_next, found)
+        motiv = a.motivation.update(a.sm, s_next, error_s)
+        error_motiv = a.predictors.motiv.learn_from(a.sm, motiv, found)
+        a.s, a.motiv, a.sm_previous = s_next, motiv, a.sm
+        return motiv, error_s, error_motiv
+
+
+def _predict(predictor: Prototype, x: Tensor, found: tuple[Tensor, Tensor] | None) -> Tensor:
+    """:meth:`Prototype.predict` from a search already made, clipped to ``[0, 1]`` as the rollout clips."""
+    if found is None:
+        return torch.full((*x.shape[:2], predictor.out_dim), 0.5, device=x.device)
+    return predictor._combine(x, *found).clamp(0.0, 1.0)
+
+
+def _clip_grid(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, Tensor]:
+    """:func:`clip_to_reach` of an ``n × n`` grid ``(A, n², 2)`` (pan-major), in ``O(n²)``, not ``O(n⁴)``.
+
+    Clipping acts on each axis alone, so grid point ``(i, j)`` repeats an earlier one exactly
+    when its clipped pan repeats that of a row ``i' < i`` (take ``(i', j)``) or its clipped tilt
+    repeats that of a column ``j' < j`` (take ``(i, j')``); otherwise every point equal to it has
+    ``i' ≥ i`` and ``j' ≥ j``, so it is not earlier.
+    """
+    clipped = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
+    side = math.isqrt(commands.shape[1])
+    grid = clipped.view(-1, side, side, 2)
+    pan, tilt = grid[:, :, 0, 0], grid[:, 0, :, 1]  # (A, n) each
+    earlier = torch.ones(side, side, dtype=torch.bool, device=commands.device).tril(-1)
+    repeats_pan = ((pan[:, :, None] == pan[:, None, :]) & earlier).any(-1)  # (A, n)
+    repeats_tilt = ((tilt[:, :, None] == tilt[:, None, :]) & earlier).any(-1)
+    copies = repeats_pan[:, :, None] | repeats_tilt[:, None, :]
+    return clipped, copies.reshape(commands.shape[0], -1)

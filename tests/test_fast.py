@@ -1,0 +1,246 @@
+"""The fast path (selfdev_torch/fast): the same trajectory and state as the eager reference step,
+bit for bit; a population equals its agents run alone; every part it does not implement runs
+eagerly with one line; the ``compile`` key and ``compile_s``."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from selfdev_torch import fast
+from selfdev_torch.fast.prototype import FastSimulation
+from selfdev_torch.run import Simulation, build, run, simulation_for
+from selfdev_torch.types import ConfigError
+
+
+pytestmark = pytest.mark.usefixtures("one_thread_module")
+
+
+def simulate(cfg, mode: str) -> tuple[type, list[dict], dict]:
+    """Every row of ``cfg.steps`` steps with ``compile=mode``, and the state after them."""
+    cfg.compile = mode
+    agent, env, _ = build(cfg)
+    simulation = simulation_for(cfg, agent, env)
+    rows = [simulation.step() for _ in range(cfg.steps)]
+    return type(simulation), rows, simulation.state_dict()
+
+
+def assert_identical(a, b, where: str = "") -> None:
+    """Nested states and rows equal exactly: tensors by value and dtype, the rest by ==."""
+    if isinstance(a, torch.Tensor):
+        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            assert_identical(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_identical(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, where
+
+
+CONFIGS = {
+    # the default loop: prototype x3, 7x7 grid, T=1, all motivations
+    "default": ([], 500),
+    # a memory that fills and is replaced by nearest, a ridge fit, a rollout, random candidates,
+    # rare insertions with moved targets between them, another preset's weights
+    "variants": (
+        [
+            "predictor.capacity=60",
+            "predictor.replace=nearest",
+            "predictor.ridge=0.1",
+            "predictor.every=3",
+            "actuation=random",
+            "actuation.horizon=3",
+            "actuation.candidates=16",
+            "actuation.epsilon=0.1",
+            "experiment=light_stability",
+        ],
+        200,
+    ),
+    "own devices": (["predictor@predictors.m=prototype", "predictors.m.k=5", "predictor.k=2"], 200),
+}
+# beyond the paper: the noisy TV's distractor, learning progress and novelty read Πs's error only
+CONFIGS["curiosity"] = (
+    [
+        "env=noisy_tv",
+        "motivation=learning_progress",
+        "motivation.extra=[learning_progress,novelty]",
+        "motivation.reward.alpha=[1,0,0,0,0,0,1,1]",
+        "motivation.reward.functions=[inc,inc,max,max,max,max,max,max]",
+        "motivation.learning_progress.split_threshold=40",
+        "motivation.learning_progress.window=10",
+        "motivation.learning_progress.delay=10",
+    ],
+    300,
+)
+AGENTS = {"clipped grid": 24}  # enough agents for the O(n²) grid clipping (fast.prototype.GRID_PAIRS)
+# a head range of a few commands: most candidates are clipped onto copies at every step
+CONFIGS["clipped grid"] = (["env.pan_limits=[-4,4]", "env.tilt_limits=[-2,2]"], 150)
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_fast_step_equals_the_eager_step_bit_for_bit(make_cfg, name):
+    overrides, steps = CONFIGS[name]
+    agents = AGENTS.get(name, 4)
+    eager_type, eager_rows, eager_state = simulate(make_cfg(*overrides, steps=steps, agents=agents), "false")
+    fast_type, fast_rows, fast_state = simulate(make_cfg(*overrides, steps=steps, agents=agents), "auto")
+    assert (eager_type, fast_type) == (Simulation, FastSimulation)
+    for t, (a, b) in enumerate(zip(eager_rows, fast_rows, strict=True)):
+        assert_identical(a, b, f"step {t}")
+    assert_identical(eager_state, fast_state, "state")
+    heads = torch.stack([row["h_pan"] for row in fast_rows])
+    assert heads.std(0).min() > 0  # the heads moved: the comparison is not of idle agents
+
+
+def test_fast_population_agent_equals_its_run_alone(make_cfg):
+    _, population, _ = simulate(make_cfg("seed=5", steps=150, agents=3), "auto")
+    for i in range(3):
+        _, alone, _ = simulate(make_cfg(f"seed={5 + i}", steps=150, agents=1), "auto")
+        for t, (row, own) in enumerate(zip(population, alone, strict=True)):
+            for key, value in own.items():
+                assert torch.equal(row[key][i : i + 1], value), (i, t, key)
+
+
+UNSUPPORTED = {
+    "predictor=elman": "predictor Elman has no fast step",
+    "predictor@predictors.motiv=rls": "predictors.motiv RLS has no fast step",
+    "predictors.s.capacity=50": "predictors capacity differs between Πs and Πmotiv",
+    "actuation.generator._target_=selfdev_torch.actuation.CandidateGenerator": "actuation generator",
+    "+motivation.novelty=1": "motivation key novelty is not implemented there",
+    "+actuation.planner=cem": "actuation key planner is not implemented there",
+    "actuation=cem": "actuation CEM is not Actuation",
+    "+predictor.decay=0.1": "predictor key decay is not implemented there",
+}
+
+
+@pytest.mark.parametrize("override", UNSUPPORTED)
+def test_what_the_fast_step_does_not_implement_runs_eagerly(make_cfg, override):
+    overrides = [override]
+    if override.startswith("predictors.s."):
+        overrides.insert(0, "predictor@predictors.s=prototype")
+    cfg = make_cfg(*overrides, agents=1)
+    # a key the code does not know yet (another issue's option) cannot build: build without it
+    agent, env, _ = build(make_cfg(agents=1) if override.startswith("+") else cfg)
+    reason = fast.unsupported(cfg, agent, env)
+    assert reason is not None and reason.startswith(UNSUPPORTED[override]), reason
+
+
+def test_an_unsupported_run_says_why_and_runs_eagerly(make_cfg, capsys, tmp_path):
+    why = "predictor Elman has no fast step (only Prototype)"
+    cfg = make_cfg("predictor=elman", "compile=true", agents=1)
+    agent, env, _ = build(cfg)
+    simulation = simulation_for(cfg, agent, env)
+    assert type(simulation) is Simulation and simulation.step_kind == f"eager: {why}"
+    assert capsys.readouterr().err.strip().splitlines() == [f"compile: {why}; runs eagerly"]
+    cfg = make_cfg("predictor=elman", "predictor.warmup=2", steps=3, agents=1)  # auto: metrics.json
+    run(cfg, tmp_path / "run")
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["step"] == f"eager: {why}"
+    assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize(("value", "mode"), [("auto", "auto"), (True, "true"), (False, "false")])
+def test_compile_key(make_cfg, value, mode):
+    cfg = make_cfg()
+    cfg.compile = value
+    assert fast.compile_mode(cfg) == mode
+
+
+@pytest.mark.parametrize("value", ["maybe", 1, None])
+def test_a_wrong_compile_value_is_named(make_cfg, value):
+    cfg = make_cfg()
+    cfg.compile = value
+    with pytest.raises(ConfigError, match="must be one of auto, true, false") as error:
+        build(cfg)
+    assert error.value.key == "compile"
+
+
+def test_metrics_give_compile_s_and_the_rate_without_it(make_cfg, tmp_path):
+    cfg = make_cfg(steps=30, agents=2)
+    metrics = run(cfg, tmp_path / "run")
+    saved = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert saved["compile_s"] == metrics["compile_s"] > 0
+    assert saved["step"] == "fast"
+    assert saved["compile_s"] < saved["wall_s"]
+    # the 29 steps after the first, over the time after it (a fresh run: its session is wall_s)
+    expected = 2 * 29 / (saved["wall_s"] - saved["compile_s"])
+    assert saved["agent_steps_per_s"] == pytest.approx(expected, rel=1e-3)
+
+
+def test_grid_clipping_marks_the_same_copies_as_clip_to_reach():
+    from selfdev_torch.actuation import GridCandidates, clip_to_reach
+    from selfdev_torch.fast.prototype import _clip_grid
+    from selfdev_torch.rng import AgentRNG
+
+    rng = AgentRNG.for_population(0, 64)
+    commands = GridCandidates(49).generate(64, rng)
+    low = rng.uniform((2,), -0.2, 0.8).round(decimals=1)  # on grid lines, inside and beyond the range
+    high = low + rng.uniform((2,), 0.0, 0.9).round(decimals=1)
+    clipped, copies = _clip_grid(commands, low, high)
+    expected_clipped, expected_copies = clip_to_reach(commands, low, high)
+    assert torch.equal(clipped, expected_clipped) and torch.equal(copies, expected_copies)
+    assert 0 < copies.sum() < copies.numel()
+
+
+def test_the_thread_tuner_keeps_the_faster_count_and_times_again():
+    from selfdev_torch.fast.threads import ThreadTuner
+
+    threads = torch.get_num_threads()
+    seconds = {2: 3.0, 1: 1.0}  # a busy machine: two threads three times slower
+    now, full = [0.0], [False]
+
+    def step():
+        now[0] += seconds[torch.get_num_threads()]
+        return torch.get_num_threads()
+
+    tuner = ThreadTuner(2, every=4, trial=3, clock=lambda: now[0], full=lambda: full[0])
+    try:
+        # one-thread trial, one two-thread step (already slower: the trial stops), 4 steps
+        assert [tuner.step(step) for _ in range(8)] == [1, 1, 1, 2, 1, 1, 1, 1]
+        seconds.update({2: 0.5})  # the machine is quiet again: the next trial finds it
+        assert [tuner.step(step) for _ in range(6 + 4)] == [1, 1, 1, 2, 2, 2] + [2] * 4
+        full[0] = True  # the machine is full: one thread, without a trial
+        assert [tuner.step(step) for _ in range(3)] == [1, 1, 1]
+        assert [ThreadTuner(1).step(step) for _ in range(3)] == [1, 1, 1]  # one thread: untouched
+    finally:
+        torch.set_num_threads(threads)
+
+
+@pytest.mark.slow
+def test_the_trajectory_does_not_depend_on_the_thread_count(make_cfg):
+    """The tuner's premise: each op of the step splits rows over threads, never a sum."""
+    runs = []
+    for threads in (1, 2):
+        cfg = make_cfg(steps=60, agents=64)
+        agent, env, _ = build(cfg)
+        simulation = simulation_for(cfg, agent, env)
+        torch.set_num_threads(threads)
+        runs.append([simulation.step() for _ in range(cfg.steps)])
+    torch.set_num_threads(1)
+    for t, (a, b) in enumerate(zip(*runs, strict=True)):
+        assert_identical(a, b, f"step {t}")
+
+
+def test_benchmark_prints_each_loop_beside_the_baseline(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "scripts" / "benchmark.py"
+    report = tmp_path / "bench.json"
+    command = [sys.executable, str(script), "--loops", "default", "--agents", "1", "--steps", "3"]
+    command += ["--warmup", "2", "--compile", "false", "auto", "--json", str(report)]
+    out = subprocess.run(command, capture_output=True, text=True, check=True, timeout=300).stdout
+    assert "baseline (nn.RNNCell + Linear" in out
+    saved = json.loads(report.read_text())
+    assert [(r["compile"], r["fast"]) for r in saved["results"]] == [("false", False), ("auto", True)]
+    for row in saved["results"]:
+        assert row["agent_steps_per_s"] > 0 and row["compile_s"] > 0
+        memories = 4 * 1000 * (8 + 10 + 12)  # three prototype memories of (input, target) floats
+        assert memories <= row["bytes_per_agent"] < memories + 4096  # + windows and loop values
+        ratio = row["agent_steps_per_s"] / saved["baseline_steps_per_s"]
+        assert f"{ratio:7.1f}x baseline" in out
