@@ -130,7 +130,7 @@ def summarise(values: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _number(value: float) -> float | None:
+def _number(value: float | np.ndarray) -> float | None:
     """A float for the JSON file; None for NaN (no value)."""
     return None if not np.isfinite(value) else float(value)
 

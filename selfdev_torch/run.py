@@ -380,7 +380,7 @@ class Simulation:
 
     def state_dict(self) -> dict[str, Any]:
         """The loop's state after a step: agent, environment, streams and the values carried over."""
-        loop = {"sensory": self.sensory, "motiv": self.motiv, "error_s": self.error_s}
+        loop: dict[str, Any] = {"sensory": self.sensory, "motiv": self.motiv, "error_s": self.error_s}
         loop.update(error_motiv=self.error_motiv, truth=self.light)
         return {
             "agent": self.agent.state_dict(),

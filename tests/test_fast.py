@@ -14,7 +14,6 @@ from selfdev_torch.fast.prototype import FastSimulation
 from selfdev_torch.run import Simulation, build, run, simulation_for
 from selfdev_torch.types import ConfigError
 
-
 pytestmark = pytest.mark.usefixtures("one_thread_module")
 
 
