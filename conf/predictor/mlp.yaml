@@ -9,8 +9,14 @@ layers: 1             # tanh hidden layers
 lr: 0.01              # learning rate of the default optimizer, Adam (light_stability, elman, 8 agents,
                       # no clipped candidates: 0.003 tracked 3/8, 0.01 0/8, 0.03 0/8; the values below too)
 optimizer: null       # null: Adam at lr; or a torch.optim partial, e.g. {_target_: torch.optim.SGD, _partial_: true, lr: 0.1}
-standardise: true     # inputs and targets by their running mean and std, per agent and feature: the
-                      # reward varies by ~0.04 over the grid around 0.99, below raw online SGD's noise
+standardise: true     # targets by their running mean and std, per agent and feature (the reward varies
+                      # by ~0.04 over the grid around 0.99, below raw online SGD's noise); inputs by:
+inputs: range         # range: their known [0, 1] range, (x - 0.5) * sqrt(12); running: their running
+                      # moments, which shrink when the agent repeats a command and blow up the
+                      # candidates' small differences. light_stability, seed 5000 x 8 agents: gru
+                      # 4/8 tracked with running, 7/8 with range (seed 6000: 7/8); an mlp(12) Πmotiv
+                      # 4/8 -> 7/8; elman 4/8 either way (docs/comparison/online_training.md)
+weight_decay: 0.0     # AdamW's decoupled decay (0: Adam); elman, seed 5000: 0.01 tracked 5/8, 0.1 0/8
 replay: 500           # pairs kept (with their recurrent state) for replay; 0: none (200 tracked 0/8)
 replay_updates: 8     # extra optimizer steps per learned pair, each on replay_batch kept pairs (16: 0/8,
                       # and twice the time); on a prototype agent's stream the Elman's argmax regret

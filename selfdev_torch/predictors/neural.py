@@ -24,6 +24,8 @@ from selfdev_torch.types import State, Tensor
 OptimizerFactory = Callable[..., torch.optim.Optimizer]
 # The paper's training: one step per pair on raw values (with optimizer=SGD at lr). Tests that
 # compare with torch.nn and autograd use it; the README gives it as overrides.
+INPUT_SCALES = ("range", "running")  # how standardise scales inputs (NeuralPredictor's inputs)
+SQRT_12 = math.sqrt(12.0)  # 1 / the standard deviation of a uniform spread over [0, 1]
 PLAIN = {"standardise": False, "replay": 0, "replay_updates": 0, "warmup": 0}
 
 
@@ -50,13 +52,24 @@ class NeuralPredictor(Predictor):
     Args:
         hidden: hidden units.
         lr: learning rate of the default optimizer, Adam.
+        weight_decay: decoupled weight decay of the default optimizer (AdamW's; 0: Adam): each
+            step shrinks every weight by ``lr · weight_decay`` of itself, so a slope over
+            commands the data stopped showing decays instead of staying where the random
+            initial weights or old data put it.
         optimizer: a ``torch.optim`` class or partial (Hydra ``_partial_: true``) taking the
-            parameter list; overrides ``lr``. ``None``: Adam at ``lr``.
+            parameter list; overrides ``lr`` and ``weight_decay``. ``None``: Adam(W) at ``lr``.
         bptt: truncation window k of backpropagation through time, in steps.
-        standardise: the network sees inputs and targets standardised by their running mean
-            and standard deviation (per agent and feature, over all pairs seen), and its output
-            is mapped back. The motivation targets vary by ~0.01 around ~0.99: raw, their
-            differences between commands are below the noise of online SGD.
+        standardise: the network sees standardised inputs and targets, and its output is
+            mapped back. Targets are standardised by their running mean and standard deviation
+            (per agent and feature, over all pairs seen): the motivation targets vary by ~0.01
+            around ~0.99, and raw, their differences between commands are below the noise of
+            online SGD. Inputs as ``inputs`` says.
+        inputs: how inputs are standardised (with ``standardise``). ``"range"``: by their known
+            range, ``(x − 0.5)·√12`` (inputs are normalised to ``[0, 1]``: zero mean and unit
+            variance for a uniform spread over the range). ``"running"``: by their running
+            moments, like targets; an agent that repeats one command then shrinks that
+            feature's variance, and the small differences between candidates become large
+            inputs on which the network extrapolates.
         replay: the last ``replay`` pairs (with the recurrent state each was seen in) are kept;
             0 keeps none.
         replay_updates: extra optimizer steps per ``learn``, each on ``replay_batch`` pairs
@@ -77,9 +90,11 @@ class NeuralPredictor(Predictor):
         device: torch.device,
         hidden: int = 12,
         lr: float = 0.01,
+        weight_decay: float = 0.0,
         optimizer: OptimizerFactory | None = None,
         bptt: int = 1,
         standardise: bool = True,
+        inputs: str = "range",
         replay: int = 500,
         replay_updates: int = 8,
         replay_batch: int = 64,
@@ -88,8 +103,10 @@ class NeuralPredictor(Predictor):
         super().__init__(agents, in_dim, out_dim, rng, device)
         self.hidden = checks.integer("hidden", hidden, 1)
         self.lr = checks.number("lr", lr, 0.0, open_low=True)
+        self.weight_decay = checks.number("weight_decay", weight_decay, 0.0)
         self.bptt = checks.integer("bptt", bptt, 1)
         self.standardise = checks.boolean("standardise", standardise)
+        self.inputs = checks.choice("inputs", inputs, INPUT_SCALES)
         self.replay = checks.integer("replay", replay, 0)
         self.replay_updates = checks.integer("replay_updates", replay_updates, 0)
         self.replay_batch = checks.integer("replay_batch", replay_batch, 1)
@@ -99,7 +116,7 @@ class NeuralPredictor(Predictor):
             name: rng.uniform(shape, -bound, bound).to(self.device).requires_grad_()
             for name, shape in self.shapes().items()
         }
-        factory = optimizer if optimizer is not None else partial(torch.optim.Adam, lr=self.lr)
+        factory = optimizer if optimizer is not None else self._default_optimizer()
         self.optimizer = factory(list(self.params.values()))
         self._inputs: deque[Tensor] = deque(maxlen=self.bptt)
         self._states: deque[State] = deque(maxlen=self.bptt)
@@ -111,6 +128,11 @@ class NeuralPredictor(Predictor):
         }
         self.memory = torch.zeros(0)  # the replay ring (A, replay, features), made on the first learn
 
+    def _default_optimizer(self) -> OptimizerFactory:
+        if self.weight_decay == 0.0:
+            return partial(torch.optim.Adam, lr=self.lr)
+        return partial(torch.optim.AdamW, lr=self.lr, weight_decay=self.weight_decay)
+
     def shapes(self) -> dict[str, tuple[int, ...]]:
         raise NotImplementedError
 
@@ -120,7 +142,7 @@ class NeuralPredictor(Predictor):
     def forward(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         """``cell`` on standardised inputs; its output is in standardised target units."""
         if self.standardise:
-            x = self.stats["x"].scale(x)
+            x = self.stats["x"].scale(x) if self.inputs == "running" else (x - 0.5) * SQRT_12
         return self.cell(x, state)
 
     def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
