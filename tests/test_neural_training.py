@@ -60,7 +60,7 @@ def test_standardise_moments_are_the_stream_mean_and_std():
 
 
 def test_standardised_prediction_is_the_network_on_scaled_inputs_mapped_back():
-    net = make(Elman, 2, hidden=4, standardise=True, warmup=0)
+    net = make(Elman, 2, hidden=4, standardise=True, inputs="running", warmup=0)
     xs, ys = stream(5, 2, 2)
     _, state = run_learn(net, xs, ys)
     query = torch.rand(2, 3, IN_DIM)
@@ -68,6 +68,32 @@ def test_standardised_prediction_is_the_network_on_scaled_inputs_mapped_back():
     y_mean, y_std = net.stats["y"].mean[:, None], net.stats["y"].std[:, None]
     raw, _ = net.cell((query - x_mean) / x_std, state)
     assert_close(net.predict(query, state)[0], raw.detach() * y_std + y_mean)
+
+
+def test_range_inputs_are_scaled_by_their_known_range_not_the_stream():
+    """The default: inputs in [0, 1] become (x - 0.5) * sqrt(12), whatever the stream's moments."""
+    net = make(Elman, 2, hidden=4, standardise=True, warmup=0)
+    assert net.inputs == "range"
+    xs, ys = stream(5, 2, 2)
+    xs[..., 0] = 0.25  # a repeated command: its running variance would be 0
+    _, state = run_learn(net, xs, ys)
+    query = torch.rand(2, 3, IN_DIM)
+    y_mean, y_std = net.stats["y"].mean[:, None], net.stats["y"].std[:, None]
+    raw, _ = net.cell((query - 0.5) * 12**0.5, state)
+    assert_close(net.predict(query, state)[0], raw.detach() * y_std + y_mean)
+
+
+def test_weight_decay_shrinks_each_weight_by_lr_times_decay_of_itself():
+    """AdamW's first step: the Adam step, less lr * weight_decay * the weight before it."""
+    x, y = stream(1, 2, 3)
+    plain = {**PLAIN, "lr": 0.01}
+    adam = make(MLP, 3, hidden=4, **plain)
+    decayed = make(MLP, 3, hidden=4, weight_decay=0.5, **plain)
+    before = {k: v.detach().clone() for k, v in decayed.params.items()}
+    adam.learn(x[0], y[0], None)
+    decayed.learn(x[0], y[0], None)
+    for name, value in adam.params.items():
+        assert_close(decayed.params[name], value - 0.01 * 0.5 * before[name], atol=1e-6, rtol=1e-5)
 
 
 def test_constant_feature_is_centred_not_blown_up():
@@ -118,6 +144,8 @@ def test_replay_draws_from_the_kept_window_only():
     [
         ({"replay_batch": 0}, "replay_batch"),
         ({"standardise": 1}, "standardise"),
+        ({"inputs": "fixed"}, "inputs"),
+        ({"weight_decay": -0.1}, "weight_decay"),
         ({"warmup": -1}, "warmup"),
     ],
 )
