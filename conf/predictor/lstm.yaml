@@ -13,9 +13,9 @@ standardise: true     # targets by their running mean and std, per agent and fea
                       # by ~0.04 over the grid around 0.99, below raw online SGD's noise); inputs by:
 inputs: range         # range: their known [0, 1] range, (x - 0.5) * sqrt(12); running: their running
                       # moments, which shrink when the agent repeats a command and blow up the
-                      # candidates' small differences. light_stability, seed 5000 x 8 agents: gru
-                      # 4/8 tracked with running, 7/8 with range (seed 6000: 7/8); an mlp(12) Πmotiv
-                      # 4/8 -> 7/8; elman 4/8 either way (docs/comparison/online_training.md)
+                      # candidates' small differences. light_stability, seeds 5000 and 6000 x 8
+                      # agents, tracked with running / range: gru 6/16 / 14/16, elman 8/16 / 10/16,
+                      # an mlp(12) Πmotiv 4/8 / 7/8 (docs/comparison/online_training.md)
 weight_decay: 0.0     # AdamW's decoupled decay (0: Adam); elman, seed 5000: 0.01 tracked 5/8, 0.1 0/8
 replay: 500           # pairs kept (with their recurrent state) for replay; 0: none (200 tracked 0/8)
 replay_updates: 8     # extra optimizer steps per learned pair, each on replay_batch kept pairs (16: 0/8,
