@@ -158,7 +158,11 @@ def test_same_seed_same_trajectory(predictor, tmp_path, make_cfg):
 ELMAN = "predictor=elman predictor.replay_updates=2 predictor.replay_batch=8 predictor.warmup=50"
 
 
-@pytest.mark.parametrize("override", ["predictor=prototype", ELMAN, "actuation=random", "actuation=cem"])
+# the Elman's run (9 s) is slow-marked: test_predictor_contract holds it to the rule in the default run
+@pytest.mark.parametrize(
+    "override",
+    ["predictor=prototype", pytest.param(ELMAN, marks=pytest.mark.slow), "actuation=random", "actuation=cem"],
+)
 def test_population_equals_agents_alone(override, tmp_path, make_cfg):
     seed, steps, overrides = 7, 200, override.split()
     population = run_to(tmp_path / "all", make_cfg(*overrides, f"seed={seed}", steps=steps, agents=3))

@@ -224,6 +224,7 @@ def test_the_trajectory_does_not_depend_on_the_thread_count(make_cfg):
         assert_identical(a, b, f"step {t}")
 
 
+@pytest.mark.slow  # a subprocess that times every loop: CI runs it
 def test_benchmark_prints_each_loop_beside_the_baseline(tmp_path):
     import subprocess
     import sys

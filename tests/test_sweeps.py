@@ -69,7 +69,10 @@ def check_run_folder(folder: Path, agents: int, steps: int, hydra: bool = True) 
 # --- a 2-job multirun on each local launcher ---------------------------------------------
 
 
-@pytest.mark.parametrize("launcher", ["basic", "joblib", "submitit_local"])
+# submitit_local (6 s) in the slow run; test_sweeps' other submitit_local tests stay in the default
+@pytest.mark.parametrize(
+    "launcher", ["basic", "joblib", pytest.param("submitit_local", marks=pytest.mark.slow)]
+)
 def test_multirun_writes_complete_run_folders(launcher, tmp_path):
     sweep = tmp_path / "sweep"
     args = ["-m", "seed=0,1", f"steps={STEPS}", "agents=1", f"hydra/launcher={launcher}"]
