@@ -17,18 +17,35 @@ load printed at the top.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from pathlib import Path
 
 import torch
 
 from selfdev_torch.fast.bench import measure, time_baseline
+from selfdev_torch.outputs import save_json
 
 LOOPS = {
     "elman": ["predictor=elman", "actuation.candidates=25", "actuation.horizon=5"],
     "default": [],  # prototype x3, 7x7 grid, T=1
 }
+# the speed goals, on a 2-core CPU: (loop, agents, threads) -> (agent-steps/s, times the baseline)
+GOALS = {
+    ("elman", 1, 1): (2_000, 10),
+    ("elman", 1024, 2): (100_000, 400),
+    ("default", 1, 1): (1_500, 0),
+    ("default", 256, 2): (30_000, 0),
+}
+
+
+def verdict(loop: str, agents: int, threads: int, rate: float, baseline: float) -> str:
+    """`` | goal ≥ R agent-steps/s (≥ Kx): met`` (or ``missed``) where a goal is set, else ``""``."""
+    if (loop, agents, threads) not in GOALS:
+        return ""
+    goal, times = GOALS[loop, agents, threads]
+    met = rate >= goal and rate >= times * baseline
+    ratio = f" and >= {times}x" if times else ""
+    return f" | goal >= {goal:,} agent-steps/s{ratio}: {'met' if met else 'missed'}"
 
 
 def main() -> None:
@@ -65,12 +82,12 @@ def main() -> None:
                         f"{loop:8s} compile={compile_value:5s} fast={row['fast']!s:5s} threads={threads} "
                         f"agents={agents:5d}: {rate:10,.0f} agent-steps/s ({rate / agents:8,.1f} steps/s) "
                         f"{rate / baseline:7.1f}x baseline | {row['bytes_per_agent'] / 1024:7.1f} KiB/agent "
-                        f"| compile_s {row['compile_s']:.2f}"
+                        f"| compile_s {row['compile_s']:.2f}{verdict(loop, agents, threads, rate, baseline)}"
                     )
     if args.json:
         report = {"baseline_steps_per_s": baseline, "load": load, "torch": torch.__version__}
         report["results"] = results
-        args.json.write_text(json.dumps(report, indent=2) + "\n")
+        save_json(args.json, report)
 
 
 if __name__ == "__main__":

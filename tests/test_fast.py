@@ -244,3 +244,19 @@ def test_benchmark_prints_each_loop_beside_the_baseline(tmp_path):
         assert memories <= row["bytes_per_agent"] < memories + 4096  # + windows and loop values
         ratio = row["agent_steps_per_s"] / saved["baseline_steps_per_s"]
         assert f"{ratio:7.1f}x baseline" in out
+
+
+def test_benchmark_judges_each_goal_by_rate_and_ratio():
+    """The speed goals live in scripts/benchmark.py; a goal is met only at both its rate and ratio."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "benchmark.py"
+    spec = importlib.util.spec_from_file_location("benchmark", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.verdict("elman", 1, 1, 2_500, 200) == " | goal >= 2,000 agent-steps/s and >= 10x: met"
+    assert module.verdict("elman", 1, 1, 2_500, 300).endswith(": missed")  # 8.3x the baseline
+    assert module.verdict("default", 256, 2, 29_999, 1).endswith(": missed")
+    assert module.verdict("default", 256, 2, 30_000, 1).endswith(": met")
+    assert module.verdict("default", 64, 2, 1e9, 1) == ""  # no goal set there
