@@ -17,7 +17,6 @@ head's, *avoids* the noise when it lies below, else it is *as chance*.
 
 from __future__ import annotations
 
-import io
 import time
 from pathlib import Path
 from typing import Any
@@ -29,7 +28,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from selfdev_torch.config import compose_config  # noqa: E402
-from selfdev_torch.outputs import Recorder, write_atomic  # noqa: E402
+from selfdev_torch.outputs import Recorder, png_bytes, write_atomic, write_bytes  # noqa: E402, F401
 from selfdev_torch.run import Simulation, build  # noqa: E402
 from selfdev_torch.stats import mean_ci  # noqa: E402
 
@@ -215,14 +214,7 @@ def figure(results: dict[str, Any]) -> bytes:
         ax.set_xticks(range(len(labels)), [label.replace("increase in ", "inc. ") for label in labels])
         ax.tick_params(axis="x", rotation=60, labelsize=7)
         ax.set_title(title, fontsize=9)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    return buffer.getvalue()
-
-
-def write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(path, lambda f: f.write(data))
+    return png_bytes(fig)
 
 
 START, END = "<!-- bench:start (scripts/curiosity.py writes this part) -->", "<!-- bench:end -->"

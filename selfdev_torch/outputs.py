@@ -305,3 +305,18 @@ def flat_config(cfg: DictConfig) -> dict[str, bool | int | float | str]:
 def as_markdown(text: str) -> str:
     """YAML as a TensorBoard text block (Markdown: indented lines keep their layout)."""
     return "\n".join("    " + line for line in text.splitlines())
+
+
+def png_bytes(fig: Any) -> bytes:
+    """A matplotlib figure as PNG bytes, for :func:`write_bytes`."""
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    return buffer.getvalue()
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    """``data`` into ``path`` atomically, its folder made if needed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, lambda f: f.write(data))

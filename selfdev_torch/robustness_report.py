@@ -5,14 +5,12 @@ The numbers come from :mod:`selfdev_torch.robustness`; this module only lays the
 
 from __future__ import annotations
 
-import io
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from selfdev_torch.landscape import Landscape
-from selfdev_torch.outputs import write_atomic
+from selfdev_torch.outputs import png_bytes, write_bytes
 from selfdev_torch.robustness import COVERAGE_STEPS, figures_line, summary_rows
 
 HEADER = (
@@ -205,7 +203,7 @@ def figure(results: dict[str, dict[str, Any]], baseline: dict[str, dict[str, Any
         ax.set_xlabel("time at a limit (•)    pan coverage (×)", fontsize=7)
         ax.legend(fontsize=6, loc="upper right")
     fig.tight_layout()
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def why_figure(trajectory: dict[str, np.ndarray], found: list[Landscape], title: str) -> bytes:
@@ -253,18 +251,7 @@ def why_figure(trajectory: dict[str, np.ndarray], found: list[Landscape], title:
         )
         ax.legend(fontsize=7)
     fig.tight_layout()
-    return _png(fig)
-
-
-def _png(fig: Any) -> bytes:
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    return buffer.getvalue()
-
-
-def write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(path, lambda f: f.write(data))
+    return png_bytes(fig)
 
 
 __all__ = ["COVERAGE_STEPS", "figure", "markdown", "why_figure", "write_bytes"]
