@@ -9,7 +9,7 @@ from omegaconf import DictConfig
 
 from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
-from selfdev_torch.fast.support import compile_mode, unsupported
+from selfdev_torch.fast.support import compile_mode, kind, unsupported
 
 
 def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
@@ -19,6 +19,10 @@ def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
     warning printed before one would make two, so ``auto`` keeps it to metrics.json)."""
     mode = compile_mode(cfg)
     reason = "compile=false" if mode == "false" else unsupported(cfg, agent, env)
+    if reason is None and kind(agent) == "neural":
+        from selfdev_torch.fast.neural import FastNeuralSimulation
+
+        return FastNeuralSimulation(agent, env)
     if reason is None:
         from selfdev_torch.fast.prototype import FastSimulation
 

@@ -1,14 +1,18 @@
 """What the fast path supports: a whitelist over the built parts and every config key they take.
 
-The fast step (:mod:`selfdev_torch.fast.prototype`) relies on facts about the parts: the
-predictors are stateless prototype memories, Πs and Πmotiv hold the same inputs, the motivation
-reads Πs's error. A part or key not listed here may break one of them, so it runs eagerly.
+The fast steps rely on facts about the parts. The prototype step
+(:mod:`selfdev_torch.fast.prototype`): the predictors are stateless prototype memories and Πs
+and Πmotiv hold the same inputs. The neural step (:mod:`selfdev_torch.fast.neural`): the three
+devices are Elman networks with ``bptt = 1`` or MLPs, trained by the default Adam(W). Both: the
+motivation reads Πs's error. A part or key not listed here may break one of them, so it runs
+eagerly.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from selfdev_torch.actuation import Actuation, GridCandidates, RandomCandidates
@@ -16,7 +20,7 @@ from selfdev_torch.agent import Agent
 from selfdev_torch.envs import LightScene, NoisyTV, SinusoidalLight
 from selfdev_torch.envs.base import Environment
 from selfdev_torch.motivation import Motivation
-from selfdev_torch.predictors import Prototype
+from selfdev_torch.predictors import MLP, Elman, Prototype
 from selfdev_torch.predictors.base import DEVICES
 from selfdev_torch.reward import Reward
 from selfdev_torch.types import ConfigError
@@ -43,6 +47,12 @@ GENERATORS = (GridCandidates, RandomCandidates)
 ENVIRONMENTS = (SinusoidalLight, LightScene, NoisyTV)  # the fast step calls their own step()
 # Πs and Πmotiv share one neighbour search: their memories must fill and be searched alike
 SHARED = ("capacity", "k", "every", "replace")
+NEURAL = (Elman, MLP)  # the neural step's predictors (fast/neural.py), Elman with bptt = 1
+NEURAL_KEYS = HYDRA | {"hidden", "lr", "weight_decay", "optimizer", "bptt", "standardise", "inputs"}
+NEURAL_KEYS |= {"replay", "replay_updates", "replay_batch", "warmup"}
+OPTIMIZERS = (torch.optim.Adam, torch.optim.AdamW)  # the default optimizer (optimizer: null)
+# Adam's options the neural step implements, at these values (the default optimizer's)
+ADAM_FLAGS = {"amsgrad": False, "maximize": False, "capturable": False, "differentiable": False}
 
 
 def compile_mode(cfg: DictConfig) -> str:
@@ -67,11 +77,18 @@ def _agent(agent: Agent) -> str | None:
     return None if type(agent) is Agent else f"agent {type(agent).__name__} is not Agent"
 
 
+def kind(agent: Agent) -> str:
+    """Which fast step a supported run takes: ``"prototype"`` or ``"neural"``."""
+    return "neural" if isinstance(agent.predictors.m, NEURAL) else "prototype"
+
+
 def _predictors(cfg: DictConfig, agent: Agent) -> str | None:
+    if all(type(p) in NEURAL for p in agent.predictors):
+        return _neural(cfg, agent)
     for name, predictor in zip(DEVICES, agent.predictors, strict=True):
         key, node = _predictor_node(cfg, name)
         if type(predictor) is not Prototype:
-            return f"{key} {type(predictor).__name__} has no fast step (only Prototype)"
+            return f"{key} {type(predictor).__name__} has no fast step (only Prototype, Elman, MLP; all alike)"
         extra = _extra_keys(node, PROTOTYPE_KEYS)
         if extra:
             return f"{key} key {extra} is not implemented there"
@@ -79,6 +96,28 @@ def _predictors(cfg: DictConfig, agent: Agent) -> str | None:
     for field in SHARED:
         if getattr(s, field) != getattr(motiv, field):
             return f"predictors {field} differs between Πs and Πmotiv (their neighbour search is shared)"
+    return None
+
+
+def _neural(cfg: DictConfig, agent: Agent) -> str | None:
+    """The neural step's conditions: one kind of network, ``bptt = 1``, the default Adam(W)."""
+    for name, predictor in zip(DEVICES, agent.predictors, strict=True):
+        key, node = _predictor_node(cfg, name)
+        if type(predictor) is not type(agent.predictors.m):
+            return f"{key} {type(predictor).__name__} differs from Πm's {type(agent.predictors.m).__name__}"
+        extra = _extra_keys(node, NEURAL_KEYS | ({"layers"} if type(predictor) is MLP else set()))
+        if extra:
+            return f"{key} key {extra} is not implemented there"
+        if getattr(predictor, "bptt", 1) != 1:
+            return f"{key} bptt={predictor.bptt} is not implemented there (only 1)"
+        optimizer = predictor.optimizer
+        group = optimizer.param_groups[0]
+        if type(optimizer) not in OPTIMIZERS or node.get("optimizer") is not None:
+            return f"{key} optimizer {type(optimizer).__name__} is not implemented there (only the default Adam)"
+        if any(group.get(flag, value) != value for flag, value in ADAM_FLAGS.items()):
+            return f"{key} optimizer options are not the default Adam's"
+        if group["weight_decay"] != 0 and not group.get("decoupled_weight_decay", type(optimizer) is torch.optim.AdamW):
+            return f"{key} optimizer weight_decay without decoupling is not implemented there"
     return None
 
 

@@ -1,0 +1,243 @@
+"""The fast step of the neural loop (Elman with ``bptt = 1``, MLP): the eager training, without autograd.
+
+Profile of the eager Elman loop (N=25, T=5, default training; cProfile, 60 steps, 2 busy cores):
+80-85% of a step is the training (:meth:`NeuralPredictor._replay` alone 79% for 1 agent, 84% for
+256), made of 27 optimizer steps a step (3 devices × (1 + 8 replay)), each an autograd backward
+pass (16-18%) and ``torch.optim.Adam``'s per-parameter loop (23% for 1 agent); the rollout over
+candidates is the rest. So here, per step and for the three devices at once:
+
+- each device's gradient is written by hand (the backward of ``baddbmm`` and ``tanh`` as
+  autograd computes it: the same kernels in the same order, so the same numbers);
+- the three devices' 27 optimizer steps are 9 steps in lockstep, each one Adam(W) update over
+  the 18 weight tensors of the three devices with ``torch._foreach_*`` ops, which are
+  ``torch.optim.Adam``'s own single-tensor ops looped in C++ (elementwise: agents stay
+  independent);
+- Πm's learn (eq 12) moves from :meth:`Agent.act` to the end of the step, beside Πs's and
+  Πmotiv's: it changes nothing the step reads afterwards.
+
+Everything else (generation, rollout, selection, motivation, standardisation, the replay ring
+and its draws) is the predictors' and the agent's own code, and the weights, optimizer moments
+and statistics are the predictors' own tensors, updated in place: checkpoints and outputs are
+those of the eager run (tests/test_fast_neural.py measures how close).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from selfdev_torch.actuation import clip_to_reach
+from selfdev_torch.predictors.base import mean_abs_error, per_candidate
+from selfdev_torch.predictors.neural import MLP, SQRT_12, NeuralPredictor, _from_parts, linear
+from selfdev_torch.predictors.recurrent import Elman
+from selfdev_torch.run import Simulation
+from selfdev_torch.types import State, Tensor
+
+Grads = list[Tensor]
+
+
+class FastNeuralSimulation(Simulation):
+    """:class:`Simulation` whose step trains the three neural devices by hand (module doc)."""
+
+    step_kind = "fast"
+
+    def step(self) -> dict[str, Tensor]:
+        with torch.no_grad():
+            command, expected, pending_m = self._act()
+            row = self._row(command, expected, torch.ones(self.agent.agents, device=self.agent.device))
+            self.sensory, self.light = self.env.step(command)
+            self.motiv, self.error_s, self.error_motiv, error_m = self._observe(self.sensory, pending_m)
+        if error_m is not None:
+            row["error_m"] = error_m
+        return row
+
+    def _act(self) -> tuple[Tensor, Tensor, tuple | None]:
+        """:meth:`Agent.act` without Πm's learn, which is returned as a pair to learn later."""
+        a, actuation = self.agent, self.agent.actuation
+        states = a.states
+        if a.sm_previous is not None:
+            _, advanced = a.predictors.m.predict(a.sm_previous[:, None], states.m)
+            states = states._replace(m=_squeeze(advanced))
+        commands = actuation.generator.generate(a.agents, a.rng)
+        copies = None
+        if actuation.reachable:
+            commands, copies = clip_to_reach(commands, *a.normalisation.reach(a.s))
+        returns = actuation.anticipate(commands, a.s, a.motiv, a.predictors, states)
+        choice = actuation.select(returns, a.rng, copies)
+        agent = torch.arange(a.agents, device=a.device)
+        command, expected = commands[agent, choice], returns[agent, choice]
+        pending = None if a.sm_previous is None else (a.sm_previous, command, a.states.m)
+        a.sm = torch.cat([command, a.s], dim=-1)
+        return a.normalisation.motor_units(command), expected, pending
+
+    def _observe(self, sensory: Tensor, pending_m: tuple | None) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+        """:meth:`Agent.observe` and Πm's pending learn, the three trained together (:func:`learn`)."""
+        a = self.agent
+        pm, ps, pmotiv = a.predictors
+        s_next = a.normalisation.sensory(sensory)
+        pairs = [] if pending_m is None else [Pair(pm, *pending_m)]
+        pairs += [Pair(ps, a.sm, s_next, a.states.s), Pair(pmotiv, a.sm, None, a.states.motiv)]
+        for pair in pairs:
+            pair.forward()
+        error_s = pairs[-2].error(s_next)
+        motiv = a.motivation.update(a.sm, s_next, error_s)
+        error_motiv = pairs[-1].error(motiv)
+        pairs[-1].target = motiv
+        if pending_m is not None:
+            error_m = pairs[0].error(pending_m[1])
+        learn(pairs)
+        states = [pair.state for pair in pairs]
+        state_m = states[0] if pending_m is not None else a.states.m
+        a.states = a.states._replace(m=state_m, s=states[-2], motiv=states[-1])
+        a.s, a.motiv, a.sm_previous = s_next, motiv, a.sm
+        return motiv, error_s, error_motiv, (error_m if pending_m is not None else None)
+
+
+class Pair:
+    """One device's pair ``x (A, D_in) → target (A, D_out)`` seen in ``state``, on its way to being learned."""
+
+    def __init__(self, predictor: NeuralPredictor, x: Tensor, target: Tensor | None, state: State) -> None:
+        self.predictor, self.x, self.target, self.before = predictor, x, target, state
+        self.params = list(predictor.params.values())
+
+    def forward(self) -> None:
+        """The network on ``x`` from the state it was seen in (as the eager learn, before any update)."""
+        self.cache = forward(self.predictor, self.x[:, None], self.before)
+        self.state = self.cache[-1][:, 0] if isinstance(self.predictor, Elman) else None
+
+    def error(self, target: Tensor) -> Tensor:
+        """The error of the prediction before the update (the eager learn's), warm-up ties included."""
+        p, y = self.predictor, self.cache[0]
+        prediction = p._tied(y) if p.seen < p.warmup else p._unscale(y)
+        return mean_abs_error(prediction[:, 0], target)
+
+
+def learn(pairs: list[Pair]) -> None:
+    """:meth:`NeuralPredictor.learn` (bptt = 1) of every pair: one update on the pair, then
+    ``replay_updates`` on pairs drawn from the ring, the devices' updates made in lockstep."""
+    for pair in pairs:
+        p = pair.predictor
+        p._inputs.append(pair.x[:, None].clone())
+        p._states.append(pair.before)
+        p.stats["x"].add(pair.x)
+        p.stats["y"].add(pair.target)
+    adam([(pair, gradients(pair.predictor, pair.cache, pair.target[:, None])) for pair in pairs])
+    batches = []
+    for pair in pairs:
+        p = pair.predictor
+        p._remember(pair.x, pair.target, pair.before)
+        batches.append(_draws(p) if p.replay > 0 and p.replay_updates > 0 else [])
+    for update in range(max(len(b) for b in batches)):
+        step = []
+        for pair, drawn in zip(pairs, batches, strict=True):
+            if update < len(drawn):
+                x, target, state = drawn[update]
+                cache = forward(pair.predictor, x, state)
+                step.append((pair, gradients(pair.predictor, cache, target)))
+        adam(step)
+    for pair in pairs:
+        pair.predictor.seen += 1
+
+
+def _draws(p: NeuralPredictor) -> list[tuple[Tensor, Tensor, State]]:
+    """The replay batches of :meth:`NeuralPredictor._replay`: the same draws from the same stream."""
+    kept = min(p.seen + 1, p.replay)
+    draws = p.rng.bits((p.replay_updates, p.replay_batch)) % kept  # (A, U, B)
+    agent = torch.arange(p.agents, device=p.device)[:, None]
+    out = []
+    for index in draws.unbind(1):
+        batch = p.memory[agent, index]
+        x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
+        out.append((x, target, _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))))
+    return out
+
+
+def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Tensor, ...]:
+    """The eager ``forward`` of ``x (A, B, D_in)``, keeping what the gradient needs:
+    ``(y, inputs, activations...)``; an Elman's last activation is its new state."""
+    if p.standardise:
+        x = p.stats["x"].scale(x) if p.inputs == "running" else (x - 0.5) * SQRT_12
+    w = p.params
+    if isinstance(p, Elman):
+        h0 = per_candidate(state, x.shape[1])
+        h = torch.tanh(linear(x, w["weight_ih"], w["bias_ih"]) + linear(h0, w["weight_hh"], w["bias_hh"]))
+        return linear(h, w["weight_out"], w["bias_out"]), x, h0, h
+    assert isinstance(p, MLP)
+    activations = [x]
+    for i in range(p.layers):
+        activations.append(torch.tanh(linear(activations[-1], w[f"weight_{i}"], w[f"bias_{i}"])))
+    return linear(activations[-1], w["weight_out"], w["bias_out"]), *activations
+
+
+def gradients(p: NeuralPredictor, cache: tuple[Tensor, ...], target: Tensor) -> Grads:
+    """The gradient of :meth:`NeuralPredictor._step`'s loss, ``½·mean((y − target)²)`` over pairs
+    and features, for each weight in ``p.params``' order, as autograd computes it.
+
+    ``dy = (y − t) / (B·D)`` (autograd's ``(½ / n) · 2·(y − t)``: the same number, doubling is
+    exact); ``linear``'s backward: ``∂W = (xᵀ dy)ᵀ``, ``∂b = Σ_B dy``, ``∂x = dy W``; ``tanh``'s
+    is ``tanh_backward``.
+    """
+    y = cache[0]
+    if p.standardise:
+        target = p.stats["y"].scale(target)
+    dy = (y - target) * (1.0 / (y.shape[1] * y.shape[2]))
+    w = p.params
+    if isinstance(p, Elman):
+        _, x, h0, h = cache
+        dpre = torch.ops.aten.tanh_backward(dy.bmm(w["weight_out"]), h)
+        g_ih, g_hh, g_out = _weight(x, dpre), _weight(h0, dpre), _weight(h, dy)
+        return [g_ih, g_hh, dpre.sum(1), dpre.sum(1), g_out, dy.sum(1)]
+    activations = cache[1:]
+    grads = {"weight_out": _weight(activations[-1], dy), "bias_out": dy.sum(1)}
+    delta = dy.bmm(w["weight_out"])
+    for i in reversed(range(p.layers)):
+        delta = torch.ops.aten.tanh_backward(delta, activations[i + 1])
+        grads[f"weight_{i}"], grads[f"bias_{i}"] = _weight(activations[i], delta), delta.sum(1)
+        if i > 0:
+            delta = delta.bmm(w[f"weight_{i}"])
+    return [grads[name] for name in w]
+
+
+def _weight(x: Tensor, delta: Tensor) -> Tensor:
+    """``∂W`` of ``linear(x, W, b)`` for the upstream ``delta``: ``baddbmm``'s ``batch2`` gradient, transposed."""
+    return x.transpose(1, 2).bmm(delta).transpose(1, 2)
+
+
+def adam(step: list[tuple[Pair, Grads]]) -> None:
+    """One ``torch.optim.Adam``/``AdamW`` step (its single-tensor arithmetic, ``_single_tensor_adam``)
+    of every device in ``step``, as ``_foreach`` ops over all their weights at once."""
+    params, grads, avgs, squares, denominators, sizes = [], [], [], [], [], []
+    decay = []
+    for pair, g in step:
+        optimizer = pair.predictor.optimizer
+        group = optimizer.param_groups[0]
+        lr, (beta1, beta2) = group["lr"], group["betas"]
+        for param in pair.params:
+            state = optimizer.state[param]
+            if not state:
+                state.update(step=torch.tensor(0.0), exp_avg=torch.zeros_like(param))
+                state["exp_avg_sq"] = torch.zeros_like(param)
+            state["step"] += 1
+            count = state["step"].item()
+            avgs.append(state["exp_avg"])
+            squares.append(state["exp_avg_sq"])
+            denominators.append((1 - beta2**count) ** 0.5)
+            sizes.append(-(lr / (1 - beta1**count)))
+        params += pair.params
+        grads += g
+        if group["weight_decay"] != 0:
+            decay.append((pair.params, 1 - lr * group["weight_decay"]))
+    if not step:
+        return
+    for tensors, factor in decay:  # AdamW: decoupled decay first
+        torch._foreach_mul_(tensors, factor)
+    torch._foreach_lerp_(avgs, grads, 1 - beta1)
+    torch._foreach_mul_(squares, beta2)
+    torch._foreach_addcmul_(squares, grads, grads, 1 - beta2)
+    denom = torch._foreach_sqrt(squares)
+    torch._foreach_div_(denom, denominators)
+    torch._foreach_add_(denom, group["eps"])
+    torch._foreach_addcdiv_(params, avgs, denom, sizes)
+
+
+def _squeeze(state: State) -> State:
+    return None if state is None else state[:, 0]
