@@ -139,16 +139,16 @@ def learn(pairs: list[Pair]) -> None:
 
 
 def _draws(p: NeuralPredictor) -> list[tuple[Tensor, Tensor, State]]:
-    """The replay batches of :meth:`NeuralPredictor._replay`: the same draws from the same stream."""
+    """The replay batches of :meth:`NeuralPredictor._replay`: the same draws from the same
+    stream, gathered from the ring in one indexing."""
     kept = min(p.seen + 1, p.replay)
     draws = p.rng.bits((p.replay_updates, p.replay_batch)) % kept  # (A, U, B)
-    agent = torch.arange(p.agents, device=p.device)[:, None]
-    out = []
-    for index in draws.unbind(1):
-        batch = p.memory[agent, index]
-        x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
-        out.append((x, target, _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))))
-    return out
+    agent = torch.arange(p.agents, device=p.device)[:, None, None]
+    batch = p.memory[agent, draws]  # (A, U, B, F)
+    x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
+    state = _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))
+    states = [None] * p.replay_updates if state is None else state.unbind(1)
+    return list(zip(x.unbind(1), target.unbind(1), states, strict=True))
 
 
 def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Tensor, ...]:
@@ -205,31 +205,30 @@ def _weight(x: Tensor, delta: Tensor) -> Tensor:
 def adam(step: list[tuple[Pair, Grads]]) -> None:
     """One ``torch.optim.Adam``/``AdamW`` step (its single-tensor arithmetic, ``_single_tensor_adam``)
     of every device in ``step``, as ``_foreach`` ops over all their weights at once."""
-    params, grads, avgs, squares, denominators, sizes = [], [], [], [], [], []
-    decay = []
+    if not step:
+        return
+    params, grads, avgs, squares, steps, denominators, sizes = [], [], [], [], [], [], []
     for pair, g in step:
         optimizer = pair.predictor.optimizer
         group = optimizer.param_groups[0]
         lr, (beta1, beta2) = group["lr"], group["betas"]
-        for param in pair.params:
-            state = optimizer.state[param]
-            if not state:
+        states = [optimizer.state[param] for param in pair.params]
+        if not states[0]:
+            for param, state in zip(pair.params, states, strict=True):
                 state.update(step=torch.tensor(0.0), exp_avg=torch.zeros_like(param))
                 state["exp_avg_sq"] = torch.zeros_like(param)
-            state["step"] += 1
-            count = state["step"].item()
-            avgs.append(state["exp_avg"])
-            squares.append(state["exp_avg_sq"])
-            denominators.append((1 - beta2**count) ** 0.5)
-            sizes.append(-(lr / (1 - beta1**count)))
+        count = states[0]["step"].item() + 1  # the same for all of a device's weights
+        n = len(states)
+        steps += [state["step"] for state in states]
+        avgs += [state["exp_avg"] for state in states]
+        squares += [state["exp_avg_sq"] for state in states]
+        denominators += [(1 - beta2**count) ** 0.5] * n
+        sizes += [-(lr / (1 - beta1**count))] * n
         params += pair.params
         grads += g
-        if group["weight_decay"] != 0:
-            decay.append((pair.params, 1 - lr * group["weight_decay"]))
-    if not step:
-        return
-    for tensors, factor in decay:  # AdamW: decoupled decay first
-        torch._foreach_mul_(tensors, factor)
+        if group["weight_decay"] != 0:  # AdamW: decoupled decay first
+            torch._foreach_mul_(pair.params, 1 - lr * group["weight_decay"])
+    torch._foreach_add_(steps, 1)
     torch._foreach_lerp_(avgs, grads, 1 - beta1)
     torch._foreach_mul_(squares, beta2)
     torch._foreach_addcmul_(squares, grads, grads, 1 - beta2)
