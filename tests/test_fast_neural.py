@@ -1,0 +1,97 @@
+"""The neural fast step (selfdev_torch/fast/neural.py): the eager reference's trajectory and state,
+bit for bit, for every network and training it takes; a population equals its agents run alone;
+what it does not implement runs eagerly with one line."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from selfdev_torch import fast
+from selfdev_torch.fast.neural import FastNeuralSimulation
+from selfdev_torch.run import Simulation, build
+from test_fast import assert_identical, simulate  # tests/test_fast.py
+
+pytestmark = pytest.mark.usefixtures("one_thread_module")
+
+ELMAN = ["predictor=elman", "actuation.candidates=25", "actuation.horizon=5"]  # the issue's loop
+PLAIN = ["predictor.standardise=false", "predictor.replay=0", "predictor.replay_updates=0", "predictor.warmup=0"]
+# every network and training the fast step takes, each over the end of its warm-up
+TRAININGS = {
+    "elman": ELMAN,
+    "mlp": ["predictor=mlp", "actuation.horizon=3"],
+    "mlp, 2 layers, AdamW, running inputs": [
+        "predictor=mlp",
+        "predictor.layers=2",
+        "predictor.weight_decay=0.01",
+        "predictor.inputs=running",
+        "predictor.hidden=8",
+    ],
+    "elman, plain training": [*ELMAN, *PLAIN, "predictor.lr=0.02"],
+    "elman, own devices": [*ELMAN, "predictor@predictors.motiv=elman", "predictors.motiv.lr=0.003"],
+}
+
+
+def compare(overrides: list[str], steps: int, agents: int) -> list[dict]:
+    """The eager and the fast run of ``overrides``: every row and the final state equal exactly."""
+    eager_type, eager_rows, eager_state = simulate(_cfg(overrides, steps, agents), "false")
+    fast_type, fast_rows, fast_state = simulate(_cfg(overrides, steps, agents), "auto")
+    assert (eager_type, fast_type) == (Simulation, FastNeuralSimulation)
+    for t, (a, b) in enumerate(zip(eager_rows, fast_rows, strict=True)):
+        assert_identical(a, b, f"step {t}")
+    assert_identical(eager_state, fast_state, "state")
+    return fast_rows
+
+
+def _cfg(overrides: list[str], steps: int, agents: int):
+    from selfdev_torch.config import compose_config
+
+    return compose_config([*overrides, f"steps={steps}", f"agents={agents}"])
+
+
+@pytest.mark.parametrize("name", ["elman", "mlp, 2 layers, AdamW, running inputs"])
+def test_fast_neural_step_equals_the_eager_step_bit_for_bit(name):
+    # a short warm-up and replay batch, so that a few steps cover predictions, replay and ties
+    rows = compare([*TRAININGS[name], "predictor.warmup=15", "predictor.replay_batch=16"], 40, 3)
+    heads = torch.stack([row["h_pan"] for row in rows])
+    assert heads.std(0).min() > 0  # the heads moved: the comparison is not of idle agents
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", TRAININGS)
+def test_fast_neural_step_equals_the_eager_step_over_500_steps(name):
+    """The issue's test: 500 steps on 4 agents, the default training's 300-pair warm-up included."""
+    rows = compare(TRAININGS[name], 500, 4)
+    late = torch.stack([row["reward"] for row in rows[-100:]])
+    assert late.std(0).min() > 0  # past the warm-up the candidates no longer tie
+
+
+def test_fast_neural_population_agent_equals_its_run_alone():
+    overrides = [*ELMAN, "predictor.warmup=10", "predictor.replay_batch=16", "seed=7"]
+    _, population, _ = simulate(_cfg(overrides, 40, 3), "auto")
+    for i in range(3):
+        _, alone, _ = simulate(_cfg([*overrides, f"seed={7 + i}"], 40, 1), "auto")
+        for t, (row, own) in enumerate(zip(population, alone, strict=True)):
+            for key, value in own.items():
+                assert torch.equal(row[key][i : i + 1], value), (i, t, key)
+
+
+SGD = "predictor.optimizer={_target_:torch.optim.SGD,_partial_:true,lr:0.1}"
+UNSUPPORTED = {
+    "predictor=elman predictor.bptt=2": "predictor bptt=2 is not implemented there (only 1)",
+    f"predictor=elman {SGD}": "predictor optimizer SGD is not implemented there",
+    "predictor=mlp predictor@predictors.motiv=elman": "predictors.motiv Elman differs from Πm's MLP",
+    "predictor=elman predictor@predictors.s=prototype": "predictor Elman has no fast step",
+    "predictor=lstm": "predictor LSTM has no fast step",
+    "predictor=elman +predictor.clip=1.0": "predictor key clip is not implemented there",
+}
+
+
+@pytest.mark.parametrize("overrides", UNSUPPORTED)
+def test_what_the_neural_step_does_not_implement_runs_eagerly(make_cfg, overrides):
+    cfg = make_cfg(*overrides.split(), agents=1)
+    # a key the code does not know (another issue's option) cannot build: build without it
+    known = [o for o in overrides.split() if not o.startswith("+")]
+    agent, env, _ = build(make_cfg(*known, agents=1))
+    reason = fast.unsupported(cfg, agent, env)
+    assert reason is not None and reason.startswith(UNSUPPORTED[overrides]), reason
