@@ -1,6 +1,6 @@
 """Speed of the agent-environment loop, beside a plain eager baseline timed in the same run.
 
-    python scripts/benchmark.py                          # Elman x3 (N=25, T=5) and the default loop
+    python scripts/benchmark.py                          # Elman x3 (N=25, T=5; default and plain training), default loop
     python scripts/benchmark.py --agents 1 256 --threads 1 2
     python scripts/benchmark.py --loops default --compile false true
     python scripts/benchmark.py --profile                # where the project's step spends its time
@@ -24,15 +24,21 @@ import torch
 
 from selfdev_torch.fast.bench import measure, time_baseline
 from selfdev_torch.outputs import save_json
+from selfdev_torch.predictors.neural import PLAIN
 
+ELMAN = ["predictor=elman", "actuation.candidates=25", "actuation.horizon=5"]
 LOOPS = {
-    "elman": ["predictor=elman", "actuation.candidates=25", "actuation.horizon=5"],
+    "elman": ELMAN,  # the default training: Adam, standardisation, 8 replay updates per pair, warm-up
+    # the paper's plain training with the default Adam: one update per pair, as the baseline trains
+    "elman_plain": [*ELMAN, *(f"predictor.{key}={str(value).lower()}" for key, value in PLAIN.items())],
     "default": [],  # prototype x3, 7x7 grid, T=1
 }
 # the speed goals, on a 2-core CPU: (loop, agents, threads) -> (agent-steps/s, times the baseline)
 GOALS = {
     ("elman", 1, 1): (2_000, 10),
     ("elman", 1024, 2): (100_000, 400),
+    ("elman_plain", 1, 1): (2_000, 10),  # the issue's goals for the Elman loop, for both trainings
+    ("elman_plain", 1024, 2): (100_000, 400),
     ("default", 1, 1): (1_500, 0),
     ("default", 256, 2): (30_000, 0),
 }
@@ -62,8 +68,10 @@ def main() -> None:
     parser.add_argument("--profile", action="store_true", help="cProfile the timed steps (slows them)")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = parser.parse_args()
-    load = os.getloadavg()[0]
-    print(f"torch {torch.__version__} | device {args.device} | {os.cpu_count()} CPUs | load {load:.2f}")
+    loads = os.getloadavg()
+    load = loads[0]
+    uptime = ", ".join(f"{value:.2f}" for value in loads)
+    print(f"torch {torch.__version__} | device {args.device} | {os.cpu_count()} CPUs | load average {uptime}")
     torch.set_num_threads(1)
     baseline = time_baseline(args.steps, args.warmup)
     print(f"baseline (nn.RNNCell + Linear, autograd, one agent at a time): {baseline:,.0f} agent-steps/s")
