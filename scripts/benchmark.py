@@ -1,6 +1,6 @@
 """Speed of the agent-environment loop, beside a plain eager baseline timed in the same run.
 
-    python scripts/benchmark.py                          # Elman x3 (N=25, T=5; default and plain training), default loop
+    python scripts/benchmark.py                          # Elman x3 (N=25, T=5; 2 trainings), default loop
     python scripts/benchmark.py --agents 1 256 --threads 1 2
     python scripts/benchmark.py --loops default --compile false true
     python scripts/benchmark.py --profile                # where the project's step spends its time

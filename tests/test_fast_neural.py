@@ -6,16 +6,17 @@ from __future__ import annotations
 
 import pytest
 import torch
+from test_fast import assert_identical, simulate  # tests/test_fast.py
 
 from selfdev_torch import fast
 from selfdev_torch.fast.neural import FastNeuralSimulation
+from selfdev_torch.predictors import neural
 from selfdev_torch.run import Simulation, build
-from test_fast import assert_identical, simulate  # tests/test_fast.py
 
 pytestmark = pytest.mark.usefixtures("one_thread_module")
 
 ELMAN = ["predictor=elman", "actuation.candidates=25", "actuation.horizon=5"]  # the loop
-PLAIN = ["predictor.standardise=false", "predictor.replay=0", "predictor.replay_updates=0", "predictor.warmup=0"]
+PLAIN = [f"predictor.{key}={str(value).lower()}" for key, value in neural.PLAIN.items()]  # the paper's
 # every network and training the fast step takes, each over the end of its warm-up
 TRAININGS = {
     "elman": ELMAN,

@@ -69,7 +69,7 @@ class FastNeuralSimulation(Simulation):
         a.sm = torch.cat([command, a.s], dim=-1)
         return a.normalisation.motor_units(command), expected, pending
 
-    def _observe(self, sensory: Tensor, pending_m: tuple | None) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+    def _observe(self, sensory: Tensor, pending_m: tuple | None) -> tuple[Tensor, ...]:
         """:meth:`Agent.observe` and Πm's pending learn, the three trained together (:func:`learn`)."""
         a = self.agent
         pm, ps, pmotiv = a.predictors
@@ -93,7 +93,7 @@ class FastNeuralSimulation(Simulation):
 
 
 class Pair:
-    """One device's pair ``x (A, D_in) → target (A, D_out)`` seen in ``state``, on its way to being learned."""
+    """One device's pair ``x (A, D_in) → target (A, D_out)`` seen in ``state``, to be learned."""
 
     def __init__(self, predictor: NeuralPredictor, x: Tensor, target: Tensor | None, state: State) -> None:
         self.predictor, self.x, self.target, self.before = predictor, x, target, state
@@ -198,7 +198,7 @@ def gradients(p: NeuralPredictor, cache: tuple[Tensor, ...], target: Tensor) -> 
 
 
 def _weight(x: Tensor, delta: Tensor) -> Tensor:
-    """``∂W`` of ``linear(x, W, b)`` for the upstream ``delta``: ``baddbmm``'s ``batch2`` gradient, transposed."""
+    """``∂W`` of ``linear(x, W, b)`` for the upstream ``delta``: ``baddbmm``'s ``batch2`` gradient."""
     return x.transpose(1, 2).bmm(delta).transpose(1, 2)
 
 

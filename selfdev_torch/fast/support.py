@@ -88,7 +88,8 @@ def _predictors(cfg: DictConfig, agent: Agent) -> str | None:
     for name, predictor in zip(DEVICES, agent.predictors, strict=True):
         key, node = _predictor_node(cfg, name)
         if type(predictor) is not Prototype:
-            return f"{key} {type(predictor).__name__} has no fast step (only Prototype, Elman, MLP; all alike)"
+            name = type(predictor).__name__
+            return f"{key} {name} has no fast step (only Prototype, Elman, MLP; all alike)"
         extra = _extra_keys(node, PROTOTYPE_KEYS)
         if extra:
             return f"{key} key {extra} is not implemented there"
@@ -113,10 +114,12 @@ def _neural(cfg: DictConfig, agent: Agent) -> str | None:
         optimizer = predictor.optimizer
         group = optimizer.param_groups[0]
         if type(optimizer) not in OPTIMIZERS or node.get("optimizer") is not None:
-            return f"{key} optimizer {type(optimizer).__name__} is not implemented there (only the default Adam)"
+            name = type(optimizer).__name__
+            return f"{key} optimizer {name} is not implemented there (only the default Adam)"
         if any(group.get(flag, value) != value for flag, value in ADAM_FLAGS.items()):
             return f"{key} optimizer options are not the default Adam's"
-        if group["weight_decay"] != 0 and not group.get("decoupled_weight_decay", type(optimizer) is torch.optim.AdamW):
+        decoupled = group.get("decoupled_weight_decay", type(optimizer) is torch.optim.AdamW)
+        if group["weight_decay"] != 0 and not decoupled:
             return f"{key} optimizer weight_decay without decoupling is not implemented there"
     return None
 
