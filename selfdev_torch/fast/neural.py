@@ -33,6 +33,7 @@ from selfdev_torch.run import Simulation
 from selfdev_torch.types import State, Tensor
 
 Grads = list[Tensor]
+Observed = tuple[Tensor, Tensor, Tensor, Tensor | None]  # Motiv(t+1), the errors of Πs, Πmotiv, Πm
 
 
 class FastNeuralSimulation(Simulation):
@@ -69,46 +70,43 @@ class FastNeuralSimulation(Simulation):
         a.sm = torch.cat([command, a.s], dim=-1)
         return a.normalisation.motor_units(command), expected, pending
 
-    def _observe(self, sensory: Tensor, pending_m: tuple | None) -> tuple[Tensor, ...]:
+    def _observe(self, sensory: Tensor, pending_m: tuple | None) -> Observed:
         """:meth:`Agent.observe` and Πm's pending learn, the three trained together (:func:`learn`)."""
         a = self.agent
         pm, ps, pmotiv = a.predictors
         s_next = a.normalisation.sensory(sensory)
-        pairs = [] if pending_m is None else [Pair(pm, *pending_m)]
-        pairs += [Pair(ps, a.sm, s_next, a.states.s), Pair(pmotiv, a.sm, None, a.states.motiv)]
-        for pair in pairs:
-            pair.forward()
-        error_s = pairs[-2].error(s_next)
+        pair_s = Pair(ps, a.sm, s_next, a.states.s)
+        error_s = pair_s.error()
         motiv = a.motivation.update(a.sm, s_next, error_s)
-        error_motiv = pairs[-1].error(motiv)
-        pairs[-1].target = motiv
+        pair_motiv = Pair(pmotiv, a.sm, motiv, a.states.motiv)
+        pairs = [pair_s, pair_motiv]
         if pending_m is not None:
-            error_m = pairs[0].error(pending_m[1])
+            pairs.insert(0, Pair(pm, *pending_m))
+        error_m = pairs[0].error() if pending_m is not None else None
+        error_motiv = pair_motiv.error()
         learn(pairs)
-        states = [pair.state for pair in pairs]
-        state_m = states[0] if pending_m is not None else a.states.m
-        a.states = a.states._replace(m=state_m, s=states[-2], motiv=states[-1])
+        a.states = a.states._replace(s=pair_s.state, motiv=pair_motiv.state)
+        if pending_m is not None:
+            a.states = a.states._replace(m=pairs[0].state)
         a.s, a.motiv, a.sm_previous = s_next, motiv, a.sm
-        return motiv, error_s, error_motiv, (error_m if pending_m is not None else None)
+        return motiv, error_s, error_motiv, error_m
 
 
 class Pair:
     """One device's pair ``x (A, D_in) → target (A, D_out)`` seen in ``state``, to be learned."""
 
-    def __init__(self, predictor: NeuralPredictor, x: Tensor, target: Tensor | None, state: State) -> None:
+    def __init__(self, predictor: NeuralPredictor, x: Tensor, target: Tensor, state: State) -> None:
         self.predictor, self.x, self.target, self.before = predictor, x, target, state
         self.params = list(predictor.params.values())
+        # the network on x from the state it was seen in, before any update (the eager learn's)
+        self.cache = forward(predictor, x[:, None], state)
+        self.state = self.cache[-1][:, 0] if isinstance(predictor, Elman) else None
 
-    def forward(self) -> None:
-        """The network on ``x`` from the state it was seen in (as the eager learn, before any update)."""
-        self.cache = forward(self.predictor, self.x[:, None], self.before)
-        self.state = self.cache[-1][:, 0] if isinstance(self.predictor, Elman) else None
-
-    def error(self, target: Tensor) -> Tensor:
+    def error(self) -> Tensor:
         """The error of the prediction before the update (the eager learn's), warm-up ties included."""
         p, y = self.predictor, self.cache[0]
         prediction = p._tied(y) if p.seen < p.warmup else p._unscale(y)
-        return mean_abs_error(prediction[:, 0], target)
+        return mean_abs_error(prediction[:, 0], self.target)
 
 
 def learn(pairs: list[Pair]) -> None:
@@ -147,7 +145,7 @@ def _draws(p: NeuralPredictor) -> list[tuple[Tensor, Tensor, State]]:
     batch = p.memory[agent, draws]  # (A, U, B, F)
     x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
     state = _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))
-    states = [None] * p.replay_updates if state is None else state.unbind(1)
+    states = state.unbind(1) if isinstance(state, Tensor) else [None] * p.replay_updates
     return list(zip(x.unbind(1), target.unbind(1), states, strict=True))
 
 
@@ -186,6 +184,7 @@ def gradients(p: NeuralPredictor, cache: tuple[Tensor, ...], target: Tensor) -> 
         dpre = torch.ops.aten.tanh_backward(dy.bmm(w["weight_out"]), h)
         g_ih, g_hh, g_out = _weight(x, dpre), _weight(h0, dpre), _weight(h, dy)
         return [g_ih, g_hh, dpre.sum(1), dpre.sum(1), g_out, dy.sum(1)]
+    assert isinstance(p, MLP)
     activations = cache[1:]
     grads = {"weight_out": _weight(activations[-1], dy), "bias_out": dy.sum(1)}
     delta = dy.bmm(w["weight_out"])
@@ -239,4 +238,5 @@ def adam(step: list[tuple[Pair, Grads]]) -> None:
 
 
 def _squeeze(state: State) -> State:
-    return None if state is None else state[:, 0]
+    """A single candidate's Elman state ``(A, 1, H)`` as ``(A, H)``."""
+    return state[:, 0] if isinstance(state, Tensor) else state
