@@ -27,7 +27,7 @@ import torch
 
 from selfdev_torch.actuation import clip_to_reach
 from selfdev_torch.predictors.base import mean_abs_error, per_candidate
-from selfdev_torch.predictors.neural import MLP, SQRT_12, NeuralPredictor, _from_parts, linear
+from selfdev_torch.predictors.neural import MLP, SQRT_12, NeuralPredictor, RunningMoments, _from_parts, linear
 from selfdev_torch.predictors.recurrent import Elman
 from selfdev_torch.run import Simulation
 from selfdev_torch.types import State, Tensor
@@ -99,7 +99,7 @@ class Pair:
         self.predictor, self.x, self.target, self.before = predictor, x, target, state
         self.params = list(predictor.params.values())
         # the network on x from the state it was seen in, before any update (the eager learn's)
-        self.cache = forward(predictor, x[:, None], state)
+        self.cache = forward(predictor, _inputs(predictor, x[:, None]), state)
         self.state = self.cache[-1][:, 0] if isinstance(predictor, Elman) else None
 
     def error(self) -> Tensor:
@@ -118,7 +118,12 @@ def learn(pairs: list[Pair]) -> None:
         p._states.append(pair.before)
         p.stats["x"].add(pair.x)
         p.stats["y"].add(pair.target)
-    adam([(pair, gradients(pair.predictor, pair.cache, pair.target[:, None])) for pair in pairs])
+    adam(
+        [
+            (pair, gradients(pair.predictor, pair.cache, _targets(pair.predictor, pair.target[:, None])))
+            for pair in pairs
+        ]
+    )
     batches = []
     for pair in pairs:
         p = pair.predictor
@@ -137,8 +142,9 @@ def learn(pairs: list[Pair]) -> None:
 
 
 def _draws(p: NeuralPredictor) -> list[tuple[Tensor, Tensor, State]]:
-    """The replay batches of :meth:`NeuralPredictor._replay`: the same draws from the same
-    stream, gathered from the ring in one indexing."""
+    """The replay batches of :meth:`NeuralPredictor._replay`, inputs and targets standardised:
+    the same draws from the same stream, gathered from the ring and standardised at once (the
+    statistics do not change during the replay)."""
     kept = min(p.seen + 1, p.replay)
     draws = p.rng.bits((p.replay_updates, p.replay_batch)) % kept  # (A, U, B)
     agent = torch.arange(p.agents, device=p.device)[:, None, None]
@@ -146,14 +152,33 @@ def _draws(p: NeuralPredictor) -> list[tuple[Tensor, Tensor, State]]:
     x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
     state = _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))
     states = state.unbind(1) if isinstance(state, Tensor) else [None] * p.replay_updates
+    x, target = _inputs(p, x), _targets(p, target)
     return list(zip(x.unbind(1), target.unbind(1), states, strict=True))
 
 
+def _inputs(p: NeuralPredictor, x: Tensor) -> Tensor:
+    """``NeuralPredictor.forward``'s standardisation of ``x (A, ..., D_in)``, any leading shape."""
+    if not p.standardise:
+        return x
+    if p.inputs == "running":
+        return _scale(p.stats["x"], x)
+    return (x - 0.5) * SQRT_12
+
+
+def _targets(p: NeuralPredictor, target: Tensor) -> Tensor:
+    """``NeuralPredictor._step``'s standardisation of ``target (A, ..., D_out)``."""
+    return _scale(p.stats["y"], target) if p.standardise else target
+
+
+def _scale(moments: RunningMoments, value: Tensor) -> Tensor:
+    """:meth:`RunningMoments.scale` (the same two ops) for ``value`` of any leading shape."""
+    shape = (value.shape[0], *[1] * (value.dim() - 2), value.shape[-1])
+    return (value - moments.mean.view(shape)) / moments.std.view(shape)
+
+
 def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Tensor, ...]:
-    """The eager ``forward`` of ``x (A, B, D_in)``, keeping what the gradient needs:
+    """The eager ``cell`` of standardised ``x (A, B, D_in)``, keeping what the gradient needs:
     ``(y, inputs, activations...)``; an Elman's last activation is its new state."""
-    if p.standardise:
-        x = p.stats["x"].scale(x) if p.inputs == "running" else (x - 0.5) * SQRT_12
     w = p.params
     if isinstance(p, Elman):
         h0 = per_candidate(state, x.shape[1])
@@ -168,15 +193,14 @@ def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Tensor, ...]:
 
 def gradients(p: NeuralPredictor, cache: tuple[Tensor, ...], target: Tensor) -> Grads:
     """The gradient of :meth:`NeuralPredictor._step`'s loss, ``½·mean((y − target)²)`` over pairs
-    and features, for each weight in ``p.params``' order, as autograd computes it.
+    and features (``target`` standardised), for each weight in ``p.params``' order, as autograd
+    computes it.
 
     ``dy = (y − t) / (B·D)`` (autograd's ``(½ / n) · 2·(y − t)``: the same number, doubling is
     exact); ``linear``'s backward: ``∂W = (xᵀ dy)ᵀ``, ``∂b = Σ_B dy``, ``∂x = dy W``; ``tanh``'s
     is ``tanh_backward``.
     """
     y = cache[0]
-    if p.standardise:
-        target = p.stats["y"].scale(target)
     dy = (y - target) * (1.0 / (y.shape[1] * y.shape[2]))
     w = p.params
     if isinstance(p, Elman):
