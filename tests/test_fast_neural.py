@@ -29,6 +29,8 @@ TRAININGS = {
         "predictor.hidden=8",
     ],
     "elman, plain training": [*ELMAN, *PLAIN, "predictor.lr=0.02"],
+    "gru": ["predictor=gru", "actuation.horizon=3"],
+    "lstm, AdamW": ["predictor=lstm", "predictor.weight_decay=0.01", "predictor.hidden=8"],
     "elman, own devices": [*ELMAN, "predictor@predictors.motiv=elman", "predictors.motiv.lr=0.003"],
 }
 
@@ -50,7 +52,7 @@ def _cfg(overrides: list[str], steps: int, agents: int):
     return compose_config([*overrides, f"steps={steps}", f"agents={agents}"])
 
 
-@pytest.mark.parametrize("name", ["elman", "mlp, 2 layers, AdamW, running inputs"])
+@pytest.mark.parametrize("name", ["elman", "mlp, 2 layers, AdamW, running inputs", "lstm, AdamW"])
 def test_fast_neural_step_equals_the_eager_step_bit_for_bit(name):
     # a short warm-up and replay batch, so that a few steps cover predictions, replay and ties
     rows = compare([*TRAININGS[name], "predictor.warmup=15", "predictor.replay_batch=16"], 40, 3)
@@ -83,7 +85,8 @@ UNSUPPORTED = {
     f"predictor=elman {SGD}": "predictor optimizer SGD is not implemented there",
     "predictor=mlp predictor@predictors.motiv=elman": "predictors.motiv Elman differs from Πm's MLP",
     "predictor=elman predictor@predictors.s=prototype": "predictor Elman has no fast step",
-    "predictor=lstm": "predictor LSTM has no fast step",
+    "predictor=gru predictor.bptt=3": "predictor bptt=3 is not implemented there",
+    "predictor=lstm predictor@predictors.m=rls": "predictors.m RLS has no fast step",
     "predictor=elman +predictor.clip=1.0": "predictor key clip is not implemented there",
 }
 

@@ -1,4 +1,4 @@
-"""The fast step of the neural loop (Elman with ``bptt = 1``, MLP): the eager training, without autograd.
+"""The fast step of the neural loop (Elman, GRU, LSTM with ``bptt = 1``; MLP): the eager training, fused.
 
 Profile of the eager Elman loop (N=25, T=5, default training; cProfile, 60 steps, 2 busy cores):
 80-85% of a step is the training (:meth:`NeuralPredictor._replay` alone 79% for 1 agent, 84% for
@@ -6,8 +6,9 @@ Profile of the eager Elman loop (N=25, T=5, default training; cProfile, 60 steps
 pass (16-18%) and ``torch.optim.Adam``'s per-parameter loop (23% for 1 agent); the rollout over
 candidates is the rest. So here, per step and for the three devices at once:
 
-- each device's gradient is written by hand (the backward of ``baddbmm`` and ``tanh`` as
-  autograd computes it: the same kernels in the same order, so the same numbers);
+- an Elman's or MLP's gradient is written by hand (the backward of ``baddbmm`` and ``tanh`` as
+  autograd computes it: the same kernels in the same order, so the same numbers); a GRU's or
+  LSTM's is ``torch.autograd.grad``'s on the same loss (:data:`AUTOGRAD`);
 - the three devices' 27 optimizer steps are 9 steps in lockstep, each one Adam(W) update over
   the 18 weight tensors of the three devices with ``torch._foreach_*`` ops, which are
   ``torch.optim.Adam``'s own single-tensor ops looped in C++ (elementwise: agents stay
@@ -26,13 +27,16 @@ from __future__ import annotations
 import torch
 
 from selfdev_torch.actuation import clip_to_reach
-from selfdev_torch.predictors.base import mean_abs_error, per_candidate
+from selfdev_torch.predictors.base import detach_state, mean_abs_error, per_candidate, squeeze_state
 from selfdev_torch.predictors.neural import MLP, SQRT_12, NeuralPredictor, RunningMoments, _from_parts, linear
-from selfdev_torch.predictors.recurrent import Elman
+from selfdev_torch.predictors.recurrent import GRU, LSTM, Elman
 from selfdev_torch.run import Simulation
 from selfdev_torch.types import State, Tensor
 
 Grads = list[Tensor]
+# networks whose gradient is autograd's (torch.autograd.grad, no optimizer object): the gated
+# cells' hand-written backward is not written yet; the lockstep Adam still serves them
+AUTOGRAD = (GRU, LSTM)
 Observed = tuple[Tensor, Tensor, Tensor, Tensor | None]  # Motiv(t+1), the errors of Πs, Πmotiv, Πm
 
 
@@ -100,7 +104,7 @@ class Pair:
         self.params = list(predictor.params.values())
         # the network on x from the state it was seen in, before any update (the eager learn's)
         self.cache = forward(predictor, _inputs(predictor, x[:, None]), state)
-        self.state = self.cache[-1][:, 0] if isinstance(predictor, Elman) else None
+        self.state = None if isinstance(predictor, MLP) else detach_state(squeeze_state(self.cache[-1]))
 
     def error(self) -> Tensor:
         """The error of the prediction before the update (the eager learn's), warm-up ties included."""
@@ -151,7 +155,10 @@ def _draws(p: NeuralPredictor) -> list[tuple[Tensor, Tensor, State]]:
     batch = p.memory[agent, draws]  # (A, U, B, F)
     x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
     state = _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))
-    states = state.unbind(1) if isinstance(state, Tensor) else [None] * p.replay_updates
+    if isinstance(state, tuple):  # an LSTM's (h, c)
+        states: list = list(zip(*(part.unbind(1) for part in state), strict=True))
+    else:
+        states = state.unbind(1) if isinstance(state, Tensor) else [None] * p.replay_updates
     x, target = _inputs(p, x), _targets(p, target)
     return list(zip(x.unbind(1), target.unbind(1), states, strict=True))
 
@@ -178,8 +185,12 @@ def _scale(moments: RunningMoments, value: Tensor) -> Tensor:
 
 def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Tensor, ...]:
     """The eager ``cell`` of standardised ``x (A, B, D_in)``, keeping what the gradient needs:
-    ``(y, inputs, activations...)``; an Elman's last activation is its new state."""
+    ``(y, inputs, activations...)``; an Elman's last activation is its new state. A GRU's or
+    LSTM's is ``(y, state)`` with autograd's graph (:data:`AUTOGRAD`)."""
     w = p.params
+    if isinstance(p, AUTOGRAD):
+        with torch.enable_grad():
+            return p.cell(x, state)
     if isinstance(p, Elman):
         h0 = per_candidate(state, x.shape[1])
         h = torch.tanh(linear(x, w["weight_ih"], w["bias_ih"]) + linear(h0, w["weight_hh"], w["bias_hh"]))
@@ -201,6 +212,10 @@ def gradients(p: NeuralPredictor, cache: tuple[Tensor, ...], target: Tensor) -> 
     is ``tanh_backward``.
     """
     y = cache[0]
+    if isinstance(p, AUTOGRAD):  # NeuralPredictor._step's loss, through autograd
+        with torch.enable_grad():
+            loss = 0.5 * ((y - target) ** 2).mean((1, 2)).sum()
+            return list(torch.autograd.grad(loss, list(p.params.values())))
     dy = (y - target) * (1.0 / (y.shape[1] * y.shape[2]))
     w = p.params
     if isinstance(p, Elman):

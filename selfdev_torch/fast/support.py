@@ -20,7 +20,7 @@ from selfdev_torch.agent import Agent
 from selfdev_torch.envs import LightScene, NoisyTV, SinusoidalLight
 from selfdev_torch.envs.base import Environment
 from selfdev_torch.motivation import Motivation
-from selfdev_torch.predictors import MLP, Elman, Prototype
+from selfdev_torch.predictors import GRU, LSTM, MLP, Elman, Prototype
 from selfdev_torch.predictors.base import DEVICES
 from selfdev_torch.reward import Reward
 from selfdev_torch.types import ConfigError
@@ -47,7 +47,7 @@ GENERATORS = (GridCandidates, RandomCandidates)
 ENVIRONMENTS = (SinusoidalLight, LightScene, NoisyTV)  # the fast step calls their own step()
 # Πs and Πmotiv share one neighbour search: their memories must fill and be searched alike
 SHARED = ("capacity", "k", "every", "replace")
-NEURAL = (Elman, MLP)  # the neural step's predictors (fast/neural.py), Elman with bptt = 1
+NEURAL = (Elman, GRU, LSTM, MLP)  # the neural step's predictors (fast/neural.py), bptt = 1
 NEURAL_KEYS = HYDRA | {"hidden", "lr", "weight_decay", "optimizer", "bptt", "standardise", "inputs"}
 NEURAL_KEYS |= {"replay", "replay_updates", "replay_batch", "warmup"}
 OPTIMIZERS = (torch.optim.Adam, torch.optim.AdamW)  # the default optimizer (optimizer: null)
@@ -89,7 +89,7 @@ def _predictors(cfg: DictConfig, agent: Agent) -> str | None:
         key, node = _predictor_node(cfg, name)
         if type(predictor) is not Prototype:
             name = type(predictor).__name__
-            return f"{key} {name} has no fast step (only Prototype, Elman, MLP; all alike)"
+            return f"{key} {name} has no fast step (only Prototype, Elman, GRU, LSTM, MLP; all alike)"
         extra = _extra_keys(node, PROTOTYPE_KEYS)
         if extra:
             return f"{key} key {extra} is not implemented there"
