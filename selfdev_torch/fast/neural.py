@@ -24,6 +24,8 @@ those of the eager run (tests/test_fast_neural.py measures how close).
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 
 from selfdev_torch.actuation import clip_to_reach
@@ -155,10 +157,11 @@ def _draws(p: NeuralPredictor) -> list[tuple[Tensor, Tensor, State]]:
     batch = p.memory[agent, draws]  # (A, U, B, F)
     x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
     state = _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))
+    states: list[Any] = [None] * p.replay_updates
     if isinstance(state, tuple):  # an LSTM's (h, c)
-        states: list = list(zip(*(part.unbind(1) for part in state), strict=True))
-    else:
-        states = state.unbind(1) if isinstance(state, Tensor) else [None] * p.replay_updates
+        states = list(zip(*(part.unbind(1) for part in state if isinstance(part, Tensor)), strict=True))
+    elif isinstance(state, Tensor):
+        states = list(state.unbind(1))
     x, target = _inputs(p, x), _targets(p, target)
     return list(zip(x.unbind(1), target.unbind(1), states, strict=True))
 
@@ -183,7 +186,7 @@ def _scale(moments: RunningMoments, value: Tensor) -> Tensor:
     return (value - moments.mean.view(shape)) / moments.std.view(shape)
 
 
-def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Tensor, ...]:
+def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Any, ...]:
     """The eager ``cell`` of standardised ``x (A, B, D_in)``, keeping what the gradient needs:
     ``(y, inputs, activations...)``; an Elman's last activation is its new state. A GRU's or
     LSTM's is ``(y, state)`` with autograd's graph (:data:`AUTOGRAD`)."""
@@ -202,7 +205,7 @@ def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Tensor, ...]:
     return linear(activations[-1], w["weight_out"], w["bias_out"]), *activations
 
 
-def gradients(p: NeuralPredictor, cache: tuple[Tensor, ...], target: Tensor) -> Grads:
+def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Grads:
     """The gradient of :meth:`NeuralPredictor._step`'s loss, ``½·mean((y − target)²)`` over pairs
     and features (``target`` standardised), for each weight in ``p.params``' order, as autograd
     computes it.
