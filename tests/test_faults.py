@@ -33,6 +33,7 @@ SMALL = ["agents=2", "log.flush_every=10"]
 KILLED = {
     "prototype": ["predictor=prototype"],
     "elman": ["predictor=elman", "predictor.bptt=3"],
+    "elman, fast step": ["predictor=elman", "predictor.hidden=6"],  # fast/neural.py
     "gru": ["predictor=gru", "predictor.hidden=6"],
     "lstm": ["predictor=lstm", "predictor.hidden=6"],
     "mlp": ["predictor=mlp", "predictor.optimizer={_target_:torch.optim.Adam,_partial_:true,lr:0.01}"],
