@@ -38,7 +38,7 @@ from selfdev_torch.types import State, Tensor
 Grads = list[Tensor]
 # networks whose gradient is autograd's (torch.autograd.grad, no optimizer object): the gated
 # cells' hand-written backward is not written yet; the lockstep Adam still serves them
-AUTOGRAD = (GRU, LSTM)
+AUTOGRAD = (LSTM,)
 Observed = tuple[Tensor, Tensor, Tensor, Tensor | None]  # Motiv(t+1), the errors of Πs, Πmotiv, Πm
 
 
@@ -194,6 +194,8 @@ def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Any, ...]:
     if isinstance(p, AUTOGRAD):
         with torch.enable_grad():
             return p.cell(x, state)
+    if isinstance(p, GRU):
+        return _gru_forward(p, x, state)
     if isinstance(p, Elman):
         h0 = per_candidate(state, x.shape[1])
         h = torch.tanh(linear(x, w["weight_ih"], w["bias_ih"]) + linear(h0, w["weight_hh"], w["bias_hh"]))
@@ -221,6 +223,8 @@ def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Gra
             return list(torch.autograd.grad(loss, list(p.params.values())))
     dy = (y - target) * (1.0 / (y.shape[1] * y.shape[2]))
     w = p.params
+    if isinstance(p, GRU):
+        return _gru_gradients(p, cache, dy)
     if isinstance(p, Elman):
         _, x, h0, h = cache
         dpre = torch.ops.aten.tanh_backward(dy.bmm(w["weight_out"]), h)
@@ -236,6 +240,36 @@ def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Gra
         if i > 0:
             delta = delta.bmm(w[f"weight_{i}"])
     return [grads[name] for name in w]
+
+
+def _gru_forward(p: GRU, x: Tensor, state: State) -> tuple[Any, ...]:
+    """:meth:`GRU.recur` and the readout, the same ops, keeping what :func:`_gru_gradients` needs."""
+    w = p.params
+    h0 = per_candidate(state, x.shape[1])
+    gi, gh = linear(x, w["weight_ih"], w["bias_ih"]), linear(h0, w["weight_hh"], w["bias_hh"])
+    i_r, i_z, i_n = gi.chunk(3, -1)
+    h_r, h_z, h_n = gh.chunk(3, -1)
+    t_r, t_z = torch.tanh(0.5 * (i_r + h_r)), torch.tanh(0.5 * (i_z + h_z))  # recurrent.sigmoid's
+    r, z = 0.5 + 0.5 * t_r, 0.5 + 0.5 * t_z
+    n = torch.tanh(i_n + r * h_n)
+    keep = 1.0 - z
+    h = keep * n + z * h0
+    return linear(h, w["weight_out"], w["bias_out"]), x, h0, (t_r, t_z, r, keep, n, h_n), h
+
+
+def _gru_gradients(p: GRU, cache: tuple[Any, ...], dy: Tensor) -> Grads:
+    """The GRU's backward as autograd runs it (``sigmoid(u) = ½ + ½·tanh(½u)``, chunks joined by
+    ``cat``; a gradient reaching a tensor along two paths is their sum, which commutes)."""
+    w = p.params
+    _, x, h0, (t_r, t_z, r, keep, n, h_n), h = cache
+    dh = dy.bmm(w["weight_out"])
+    dz = (dh * n).neg() + dh * h0
+    dpre_n = torch.ops.aten.tanh_backward(dh * keep, n)
+    du_r = torch.ops.aten.tanh_backward((dpre_n * h_n) * 0.5, t_r) * 0.5
+    du_z = torch.ops.aten.tanh_backward(dz * 0.5, t_z) * 0.5
+    dgi = torch.cat([du_r, du_z, dpre_n], -1)
+    dgh = torch.cat([du_r, du_z, dpre_n * r], -1)
+    return [_weight(x, dgi), _weight(h0, dgh), dgi.sum(1), dgh.sum(1), _weight(h, dy), dy.sum(1)]
 
 
 def _weight(x: Tensor, delta: Tensor) -> Tensor:
