@@ -1,4 +1,4 @@
-"""The fast step of the neural loop (Elman, GRU, LSTM with ``bptt = 1``; MLP): the eager training, fused.
+"""The fast step of the neural loop (Elman, GRU, LSTM with ``bptt = 1``; MLP): eager training, no autograd.
 
 Profile of the eager Elman loop (N=25, T=5, default training; cProfile, 60 steps, 2 busy cores):
 80-85% of a step is the training (:meth:`NeuralPredictor._replay` alone 79% for 1 agent, 84% for
@@ -6,9 +6,9 @@ Profile of the eager Elman loop (N=25, T=5, default training; cProfile, 60 steps
 pass (16-18%) and ``torch.optim.Adam``'s per-parameter loop (23% for 1 agent); the rollout over
 candidates is the rest. So here, per step and for the three devices at once:
 
-- an Elman's or MLP's gradient is written by hand (the backward of ``baddbmm`` and ``tanh`` as
-  autograd computes it: the same kernels in the same order, so the same numbers); a GRU's or
-  LSTM's is ``torch.autograd.grad``'s on the same loss (:data:`AUTOGRAD`);
+- each device's gradient is written by hand (the backward of ``baddbmm``, ``tanh``, the gates'
+  products and ``chunk`` as autograd computes it: the same kernels in the same order, so the
+  same numbers);
 - the three devices' 27 optimizer steps are 9 steps in lockstep, each one Adam(W) update over
   the 18 weight tensors of the three devices with ``torch._foreach_*`` ops, which are
   ``torch.optim.Adam``'s own single-tensor ops looped in C++ (elementwise: agents stay
@@ -36,9 +36,6 @@ from selfdev_torch.run import Simulation
 from selfdev_torch.types import State, Tensor
 
 Grads = list[Tensor]
-# networks whose gradient is autograd's (torch.autograd.grad, no optimizer object): the gated
-# cells' hand-written backward is not written yet; the lockstep Adam still serves them
-AUTOGRAD = (LSTM,)
 Observed = tuple[Tensor, Tensor, Tensor, Tensor | None]  # Motiv(t+1), the errors of Πs, Πmotiv, Πm
 
 
@@ -188,14 +185,12 @@ def _scale(moments: RunningMoments, value: Tensor) -> Tensor:
 
 def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Any, ...]:
     """The eager ``cell`` of standardised ``x (A, B, D_in)``, keeping what the gradient needs:
-    ``(y, inputs, activations...)``; an Elman's last activation is its new state. A GRU's or
-    LSTM's is ``(y, state)`` with autograd's graph (:data:`AUTOGRAD`)."""
+    ``(y, inputs, ..., state)``: a recurrent network's last item is its new state."""
     w = p.params
-    if isinstance(p, AUTOGRAD):
-        with torch.enable_grad():
-            return p.cell(x, state)
     if isinstance(p, GRU):
         return _gru_forward(p, x, state)
+    if isinstance(p, LSTM):
+        return _lstm_forward(p, x, state)
     if isinstance(p, Elman):
         h0 = per_candidate(state, x.shape[1])
         h = torch.tanh(linear(x, w["weight_ih"], w["bias_ih"]) + linear(h0, w["weight_hh"], w["bias_hh"]))
@@ -217,14 +212,12 @@ def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Gra
     is ``tanh_backward``.
     """
     y = cache[0]
-    if isinstance(p, AUTOGRAD):  # NeuralPredictor._step's loss, through autograd
-        with torch.enable_grad():
-            loss = 0.5 * ((y - target) ** 2).mean((1, 2)).sum()
-            return list(torch.autograd.grad(loss, list(p.params.values())))
     dy = (y - target) * (1.0 / (y.shape[1] * y.shape[2]))
     w = p.params
     if isinstance(p, GRU):
         return _gru_gradients(p, cache, dy)
+    if isinstance(p, LSTM):
+        return _lstm_gradients(p, cache, dy)
     if isinstance(p, Elman):
         _, x, h0, h = cache
         dpre = torch.ops.aten.tanh_backward(dy.bmm(w["weight_out"]), h)
@@ -270,6 +263,39 @@ def _gru_gradients(p: GRU, cache: tuple[Any, ...], dy: Tensor) -> Grads:
     dgi = torch.cat([du_r, du_z, dpre_n], -1)
     dgh = torch.cat([du_r, du_z, dpre_n * r], -1)
     return [_weight(x, dgi), _weight(h0, dgh), dgi.sum(1), dgh.sum(1), _weight(h, dy), dy.sum(1)]
+
+
+def _lstm_forward(p: LSTM, x: Tensor, state: State) -> tuple[Any, ...]:
+    """:meth:`LSTM.recur` and the readout, the same ops, keeping what :func:`_lstm_gradients` needs."""
+    assert isinstance(state, tuple)
+    w = p.params
+    h0, c0 = (per_candidate(s, x.shape[1]) for s in state)
+    gi, gh = linear(x, w["weight_ih"], w["bias_ih"]), linear(h0, w["weight_hh"], w["bias_hh"])
+    i, f, g, o = (gi + gh).chunk(4, -1)
+    t_i, t_f, t_o = torch.tanh(0.5 * i), torch.tanh(0.5 * f), torch.tanh(0.5 * o)  # recurrent.sigmoid's
+    s_i, s_f, s_o = 0.5 + 0.5 * t_i, 0.5 + 0.5 * t_f, 0.5 + 0.5 * t_o
+    t_g = torch.tanh(g)
+    c = s_f * c0 + s_i * t_g
+    t_c = torch.tanh(c)
+    h = s_o * t_c
+    saved = (c0, t_i, t_f, t_o, s_i, s_o, t_g, t_c)
+    return linear(h, w["weight_out"], w["bias_out"]), x, h0, saved, h, (h, c)
+
+
+def _lstm_gradients(p: LSTM, cache: tuple[Any, ...], dy: Tensor) -> Grads:
+    """The LSTM's backward as autograd runs it (the output reads ``h``; ``c`` reaches the loss
+    only through ``h``)."""
+    w = p.params
+    _, x, h0, (c0, t_i, t_f, t_o, s_i, s_o, t_g, t_c), h, _ = cache
+    dh = dy.bmm(w["weight_out"])
+    dc = torch.ops.aten.tanh_backward(dh * s_o, t_c)
+    d_o = torch.ops.aten.tanh_backward((dh * t_c) * 0.5, t_o) * 0.5
+    d_f = torch.ops.aten.tanh_backward((dc * c0) * 0.5, t_f) * 0.5
+    d_i = torch.ops.aten.tanh_backward((dc * t_g) * 0.5, t_i) * 0.5
+    d_g = torch.ops.aten.tanh_backward(dc * s_i, t_g)
+    gates = torch.cat([d_i, d_f, d_g, d_o], -1)
+    bias = gates.sum(1)
+    return [_weight(x, gates), _weight(h0, gates), bias, bias, _weight(h, dy), dy.sum(1)]
 
 
 def _weight(x: Tensor, delta: Tensor) -> Tensor:
