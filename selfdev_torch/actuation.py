@@ -69,7 +69,15 @@ class Actuation:
             becomes the one move that stops at the limit. The paper leaves open whether the
             actuation knows the limits; it knows them here through the declared range of
             ``h``, which is the head's range.
+        warmup_moves: how commands are chosen while Πmotiv warms up (a neural device's
+            ``warmup``: all its predictions tie, so the choice is random). ``random``: the
+            grid's random tie-breaking, a random walk of the head. ``mirrored``: a random
+            candidate, then the command that undoes it, so the head comes back to where it was
+            every two steps and the device still sees commands from the whole grid. No effect
+            on devices without a warm-up (the prototype).
     """
+
+    WARMUP_MOVES = ("random", "mirrored")
 
     def __init__(
         self,
@@ -79,6 +87,7 @@ class Actuation:
         epsilon: float = 0.0,
         tie_tolerance: float = 1e-6,
         reachable: bool = True,
+        warmup_moves: str = "random",
         *,
         reward: Reward,
     ) -> None:
@@ -88,7 +97,13 @@ class Actuation:
         self.epsilon = checks.number("epsilon", epsilon, 0.0, 1.0)
         self.tie_tolerance = checks.number("tie_tolerance", tie_tolerance, 0.0)
         self.reachable = checks.boolean("reachable", reachable)
+        self.warmup_moves = checks.choice("warmup_moves", warmup_moves, self.WARMUP_MOVES)
         self.reward = reward  # eq 11, shared with the motivation that computes the variables
+
+    def mirrors(self, warmup_step: int | None) -> bool:
+        """Whether this step undoes the last command: with ``warmup_moves: mirrored``, every
+        second step of Πmotiv's warm-up (``warmup_step``: the pairs it has learned, or ``None``)."""
+        return self.warmup_moves == "mirrored" and warmup_step is not None and warmup_step % 2 == 1
 
     def act(
         self,
@@ -98,12 +113,17 @@ class Actuation:
         states: Devices,
         rng: AgentRNG,
         bounds: tuple[Tensor, Tensor] | None = None,
+        back: Tensor | None = None,
     ) -> tuple[Tensor, Tensor]:
         """``S(t) (A, 4)``, ``Motiv(t) (A, 6)`` → normalised ``M(t) (A, 2)`` and its ``R (A,)``.
 
         ``bounds``: the lowest and highest normalised command ``(A, 2)`` each that keeps the
-        head within its limits; used when ``reachable``.
+        head within its limits; used when ``reachable``. ``back (A, 2)``: the command that
+        undoes the last one, executed instead of a choice (the agent gives it when
+        :meth:`mirrors`).
         """
+        if back is not None:
+            return back, self.anticipate(back[:, None], sensory, motiv, predictors, states)[:, 0]
         commands = self.generator.generate(sensory.shape[0], rng)  # (A, N, 2)
         copies = None
         if self.reachable and bounds is not None:
@@ -203,6 +223,7 @@ class CEM(Actuation):
             plan is made anew next step. The two are the same at T = 1.
         reachable: clip the command executed now to the head's reach (as the grid's); the
             planned later commands stay within the motor range.
+        warmup_moves: as the grid's.
         reward: the :class:`Reward` of eq 11.
     """
 
@@ -218,11 +239,12 @@ class CEM(Actuation):
         momentum: float = 0.1,
         plan: str = "first",
         reachable: bool = True,
+        warmup_moves: str = "random",
         *,
         reward: Reward,
     ) -> None:
         # the generator is the one diagnostics score candidates with (it never plans here)
-        super().__init__(candidates, horizon, RandomCandidates, 0.0, 0.0, reachable, reward=reward)
+        super().__init__(candidates, horizon, RandomCandidates, 0.0, 0.0, reachable, warmup_moves, reward=reward)
         self.elites = checks.integer("elites", elites, 1)
         if self.elites > self.candidates:
             raise ConfigError("elites", f"must be an integer in [1, candidates={candidates}], got {elites}")
@@ -243,8 +265,11 @@ class CEM(Actuation):
         states: Devices,
         rng: AgentRNG,
         bounds: tuple[Tensor, Tensor] | None = None,
+        back: Tensor | None = None,
     ) -> tuple[Tensor, Tensor]:
         """As :meth:`Actuation.act`: normalised ``M(t) (A, 2)`` and its ``R (A,)``."""
+        if back is not None:
+            return super().act(sensory, motiv, predictors, states, rng, bounds, back)
         plan, value = self.optimise(sensory, motiv, predictors, states, rng, bounds)
         return plan[:, 0], value
 

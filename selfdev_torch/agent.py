@@ -88,7 +88,12 @@ class Agent:
             _, advanced = self.predictors.m.predict(self.sm_previous[:, None], states.m)
             states = states._replace(m=squeeze_state(advanced))
         bounds = self.normalisation.reach(self.s) if self.actuation.reachable else None
-        command, expected = self.actuation.act(self.s, self.motiv, self.predictors, states, self.rng, bounds)
+        back = None
+        if self.actuation.mirrors(self.predictors.motiv.warmup_step()):  # M(t) = −M(t−1)
+            back = self.normalisation.motor(-self.normalisation.motor_units(self.sm[:, :DIM_M]))
+        command, expected = self.actuation.act(
+            self.s, self.motiv, self.predictors, states, self.rng, bounds, back
+        )
         if self.sm_previous is None:
             error_m = torch.ones(self.agents, device=self.device)
         else:

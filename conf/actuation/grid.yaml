@@ -12,6 +12,8 @@ reachable: true       # clip each candidate to the move the head can still make,
                       # pushes into a head limit becomes the one move that stops there (see actuation.py).
                       # predictability, 32 agents x 3000 steps: 1/32 agents at most 20% of the second
                       # half at a limit without it, 30/32 with it; see docs/robustness.md
+warmup_moves: random  # while a neural Πmotiv warms up (predictions tied): random, or mirrored (a random
+                      # candidate, then the move that undoes it); no effect on the prototype
 generator:
   _target_: selfdev_torch.actuation.GridCandidates
   _partial_: true

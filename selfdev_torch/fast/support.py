@@ -38,7 +38,16 @@ MOTIVATION_KEYS = HYDRA | {
 }
 REWARD_KEYS = HYDRA | {"alpha", "functions", "extra"}
 EXTRA = {"learning_progress", "novelty"}  # read Πs's error only (disagreement needs an ensemble Πs)
-ACTUATION_KEYS = HYDRA | {"candidates", "horizon", "generator", "epsilon", "tie_tolerance", "reachable"}
+# warmup_moves acts only while a neural device warms up: a prototype never does
+ACTUATION_KEYS = HYDRA | {
+    "candidates",
+    "horizon",
+    "generator",
+    "epsilon",
+    "tie_tolerance",
+    "reachable",
+    "warmup_moves",
+}
 GENERATORS = (GridCandidates, RandomCandidates)
 ENVIRONMENTS = (SinusoidalLight, LightScene, NoisyTV)  # the fast step calls their own step()
 # Πs and Πmotiv share one neighbour search: their memories must fill and be searched alike

@@ -85,6 +85,11 @@ class Predictor(ABC):
     def initial_state(self, agents: int) -> State:
         return None
 
+    def warmup_step(self) -> int | None:
+        """While the device's predictions are tied (a neural device's warm-up), the number of
+        pairs it has learned; ``None`` once they are used (at once for the other devices)."""
+        return None
+
     @abstractmethod
     def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]: ...
 

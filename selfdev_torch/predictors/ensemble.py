@@ -54,6 +54,9 @@ class Ensemble(Predictor):
     def initial_state(self, agents: int) -> State:
         return tuple(m.initial_state(agents) for m in self.members)
 
+    def warmup_step(self) -> int | None:
+        return self.members[0].warmup_step()  # the members share one config and every pair
+
     def predict_with_disagreement(self, x: Tensor, state: State) -> tuple[Tensor, Tensor, State]:
         """Mean ``(A, N, D_out)``, disagreement ``(A, N)`` and the members' next states."""
         outputs = [m.predict(x, s) for m, s in zip(self.members, _members(state), strict=True)]

@@ -145,6 +145,9 @@ class NeuralPredictor(Predictor):
             x = self.stats["x"].scale(x) if self.inputs == "running" else (x - 0.5) * SQRT_12
         return self.cell(x, state)
 
+    def warmup_step(self) -> int | None:
+        return self.seen if self.seen < self.warmup else None
+
     def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         with torch.no_grad():
             y, state = self.forward(x, state)
