@@ -223,7 +223,7 @@ class CEM(Actuation):
             plan is made anew next step. The two are the same at T = 1.
         reachable: clip the command executed now to the head's reach (as the grid's); the
             planned later commands stay within the motor range.
-        warmup_moves: as the grid's.
+        warmup_moves: as the grid's (not measured with CEM).
         reward: the :class:`Reward` of eq 11.
     """
 
@@ -244,7 +244,9 @@ class CEM(Actuation):
         reward: Reward,
     ) -> None:
         # the generator is the one diagnostics score candidates with (it never plans here)
-        super().__init__(candidates, horizon, RandomCandidates, 0.0, 0.0, reachable, warmup_moves, reward=reward)
+        super().__init__(
+            candidates, horizon, RandomCandidates, 0.0, 0.0, reachable, warmup_moves, reward=reward
+        )
         self.elites = checks.integer("elites", elites, 1)
         if self.elites > self.candidates:
             raise ConfigError("elites", f"must be an integer in [1, candidates={candidates}], got {elites}")

@@ -93,6 +93,9 @@ class Tee(Predictor):
     def initial_state(self, agents: int) -> State:
         return self.driver.initial_state(agents)
 
+    def warmup_step(self) -> int | None:
+        return self.driver.warmup_step()  # the driver acts: its warm-up decides the moves
+
     def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         return self.driver.predict(x, state)
 
