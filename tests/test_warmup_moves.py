@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from selfdev_torch import cli
 from selfdev_torch.actuation import Actuation
 from selfdev_torch.fast.support import unsupported
 from selfdev_torch.outputs import Recorder
@@ -120,3 +121,19 @@ def test_mirrors_only_odd_warmup_steps():
 def test_an_unknown_value_names_the_key():
     with pytest.raises(ConfigError, match="warmup_moves"):
         Actuation(49, 1, warmup_moves="around", reward=Reward(alpha=[1.0] * 6))
+
+
+def test_a_run_resumed_mid_warmup_equals_the_straight_one(tmp_path):
+    """Resumed before an odd (mirrored) step: the move it undoes comes from the checkpoint."""
+    small = ["experiment=head_stability", *ELMAN, "agents=2", "seed=4", "log.flush_every=5"]
+    folder = tmp_path / "run"
+    cli.main([*small, "steps=5", f"hydra.run.dir='{folder}'"])
+    cli.main([f"resume={folder}", "steps=16", f"hydra.run.dir='{folder}'"])
+    cli.main([*small, "steps=16", f"hydra.run.dir='{tmp_path / 'straight'}'"])
+    with (
+        np.load(folder / "trajectory.npz") as resumed,
+        np.load(tmp_path / "straight" / "trajectory.npz") as straight,
+    ):
+        assert sorted(resumed.files) == sorted(straight.files)
+        for key in straight.files:
+            assert np.array_equal(resumed[key], straight[key]), key
