@@ -12,8 +12,12 @@ reachable: true       # clip each candidate to the move the head can still make,
                       # pushes into a head limit becomes the one move that stops there (see actuation.py).
                       # predictability, 32 agents x 3000 steps: 1/32 agents at most 20% of the second
                       # half at a limit without it, 30/32 with it; see docs/robustness.md
-warmup_moves: random  # while a neural Πmotiv warms up (predictions tied): random, or mirrored (a random
-                      # candidate, then the move that undoes it); no effect on the prototype
+warmup_moves: random  # while a neural Πmotiv warms up (predictions tied): random (the tie-break), or
+                      # mirrored (a random candidate, then the move undoing it; the head_stability
+                      # preset's). No effect on the prototype. Elman, 16 agents: mirrored takes
+                      # head_stability from 0/16 to 9/16 heads stopped near the start, but
+                      # light_stability tracking from 10/16 to 6/16 (gru 14/16 to 7/16);
+                      # docs/comparison/online_training.md
 generator:
   _target_: selfdev_torch.actuation.GridCandidates
   _partial_: true
