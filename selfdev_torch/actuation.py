@@ -73,8 +73,9 @@ class Actuation:
             ``warmup``: all its predictions tie, so the choice is random). ``random``: the
             grid's random tie-breaking, a random walk of the head. ``mirrored``: a random
             candidate, then the command that undoes it, so the head comes back to where it was
-            every two steps and the device still sees commands from the whole grid. No effect
-            on devices without a warm-up (the prototype).
+            every two steps (exactly with ``reachable``: no move is cut short by a limit) and
+            the device still sees commands from the whole grid. No effect on devices without a
+            warm-up (the prototype).
     """
 
     WARMUP_MOVES = ("random", "mirrored")

@@ -88,11 +88,10 @@ class Agent:
             _, advanced = self.predictors.m.predict(self.sm_previous[:, None], states.m)
             states = states._replace(m=squeeze_state(advanced))
         bounds = self.normalisation.reach(self.s) if self.actuation.reachable else None
-        back = None
-        if self.actuation.mirrors(self.predictors.motiv.warmup_step()):  # M(t) = −M(t−1)
-            back = self.normalisation.motor(-self.normalisation.motor_units(self.sm[:, :DIM_M]))
+        back = self._undo()
+        undo = () if back is None else (back,)  # an actuation without warm-up moves never gets it
         command, expected = self.actuation.act(
-            self.s, self.motiv, self.predictors, states, self.rng, bounds, back
+            self.s, self.motiv, self.predictors, states, self.rng, bounds, *undo
         )
         if self.sm_previous is None:
             error_m = torch.ones(self.agents, device=self.device)
@@ -101,6 +100,14 @@ class Agent:
             self.states = self.states._replace(m=state_m)
         self.sm = torch.cat([command, self.s], dim=-1)
         return self.normalisation.motor_units(command), expected, error_m
+
+    def _undo(self) -> Tensor | None:
+        """``−M(t−1)``, normalised, on the steps the actuation mirrors (``Actuation.mirrors``:
+        its ``warmup_moves`` while Πmotiv warms up); otherwise ``None``."""
+        mirrors = getattr(self.actuation, "mirrors", None)
+        if mirrors is None or not mirrors(self.predictors.motiv.warmup_step()):
+            return None
+        return self.normalisation.motor(-self.normalisation.motor_units(self.sm[:, :DIM_M]))
 
     def observe(self, sensory: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Takes ``S(t+1) (A, 4)``; returns ``Motiv(t+1)`` and the errors of Πs and Πmotiv.
