@@ -60,6 +60,15 @@ def test_fast_neural_step_equals_the_eager_step_bit_for_bit(name):
     assert heads.std(0).min() > 0  # the heads moved: the comparison is not of idle agents
 
 
+def test_fast_neural_step_mirrors_warm_up_moves_as_the_eager_step():
+    """head_stability's preset mirrors every second warm-up move (actuation.warmup_moves)."""
+    overrides = ["experiment=head_stability", "predictor=elman", "predictor.warmup=12"]
+    rows = compare([*overrides, "predictor.replay_batch=16"], 30, 3)
+    pan = torch.stack([row["h_pan"] for row in rows])
+    assert all(torch.equal(pan[0], pan[t]) for t in range(0, 13, 2))  # back where it started
+    assert pan[12:].std(0).min() > 0
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", TRAININGS)
 def test_fast_neural_step_equals_the_eager_step_over_500_steps(name):
