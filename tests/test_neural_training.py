@@ -6,6 +6,7 @@ test_predictors_more.py (the ``*-trained`` cases).
 
 from __future__ import annotations
 
+import copy
 import json
 import subprocess
 import sys
@@ -227,3 +228,87 @@ def test_reported_error_carries_no_graph(standardise):
     error, state = net.learn(x[0], y[0], net.initial_state(2))
     assert not error.requires_grad and error.grad_fn is None
     assert not state.requires_grad
+
+
+# --------------------------------------------------------------------------------------------
+# optimizer options, per-agent clipping, the refreshed context
+# --------------------------------------------------------------------------------------------
+
+
+def _sgd_step(clip: float):
+    """One plain SGD step (lr 1) of a 2-agent MLP: the weights before and the change."""
+    x, y = stream(1, 2, 3)
+    net = make(MLP, 3, hidden=4, clip=clip, **{**PLAIN, "optimizer": partial(torch.optim.SGD, lr=1.0)})
+    before = {k: v.detach().clone() for k, v in net.params.items()}
+    net.learn(x[0], y[0], None)
+    return {k: net.params[k].detach() - before[k] for k in before}
+
+
+def test_clip_scales_each_agents_gradient_to_its_own_norm():
+    """With SGD at lr 1 the change is minus the gradient: clipped, each agent's change is its
+    unclipped one times min(1, clip / its own norm); an agent under the bound is untouched."""
+    free = _sgd_step(0.0)
+    norms = torch.sqrt(sum(d.flatten(1).square().sum(1) for d in free.values()))
+    assert not torch.isclose(norms[0], norms[1])
+    bound = float(norms.mean())  # between the two agents' norms: one is clipped, the other not
+    clipped = _sgd_step(bound)
+    scale = (bound / norms).clamp_max(1.0)
+    assert (scale < 1).sum() == 1
+    for name, change in free.items():
+        assert_close(clipped[name], change * scale.view(-1, *[1] * (change.dim() - 1)), atol=1e-7, rtol=1e-5)
+    clipped_norms = torch.sqrt(sum(d.flatten(1).square().sum(1) for d in clipped.values()))
+    assert_close(clipped_norms, torch.minimum(norms, torch.tensor(bound)), atol=1e-6, rtol=1e-5)
+
+
+def test_adam_eps_first_step_by_hand():
+    """Adam's first step is -lr · g / (|g| + eps) (bias-corrected moments g and g²), whatever betas."""
+    x, y = stream(1, 2, 3)
+    nets = [make(MLP, 3, hidden=4, lr=0.1, eps=eps, betas=(0.5, 0.9), **PLAIN) for eps in (1e-8, 0.05)]
+    sgd = make(MLP, 3, hidden=4, **{**PLAIN, "optimizer": partial(torch.optim.SGD, lr=1.0)})
+    before = {k: v.detach().clone() for k, v in sgd.params.items()}
+    for net in (*nets, sgd):
+        net.learn(x[0], y[0], None)
+    for name, start in before.items():
+        grad = start - sgd.params[name].detach()
+        for net, eps in zip(nets, (1e-8, 0.05), strict=True):
+            assert_close(
+                net.params[name].detach(), start - 0.1 * grad / (grad.abs() + eps), atol=1e-6, rtol=1e-5
+            )
+
+
+def test_adam_betas_are_the_optimizers():
+    net = make(Elman, 2, hidden=3, betas=[0.5, 0.9], eps=1e-4, weight_decay=0.1)
+    group = net.optimizer.param_groups[0]
+    assert isinstance(net.optimizer, torch.optim.AdamW)
+    assert (group["betas"], group["eps"], group["weight_decay"]) == ((0.5, 0.9), 1e-4, 0.1)
+
+
+@pytest.mark.parametrize("context", ["kept", "refreshed"])
+def test_context_is_the_state_before_or_after_the_updates(context):
+    """kept: the state the pair was learned in (weights before the step); refreshed: the same
+    input from the same earlier state through the weights after the step and the replays."""
+    net = make(Elman, 2, hidden=4, context=context, warmup=0, replay=5, replay_updates=2, replay_batch=3)
+    xs, ys = stream(4, 2, 2)
+    _, state = run_learn(net, xs[:3], ys[:3])
+    old = copy.deepcopy(net)
+    _, returned = net.learn(xs[3], ys[3], state)
+    weights = net if context == "refreshed" else old
+    _, expected = weights.forward(xs[3][:, None], state)
+    assert torch.equal(returned, expected[:, 0].detach())
+    assert not torch.equal(old.forward(xs[3][:, None], state)[1], net.forward(xs[3][:, None], state)[1])
+
+
+@pytest.mark.parametrize(
+    "kwargs, key",
+    [
+        ({"betas": [0.9, 1.0]}, "betas"),
+        ({"betas": [0.9]}, "betas"),
+        ({"eps": -1.0}, "eps"),
+        ({"clip": -0.1}, "clip"),
+        ({"context": "fresh"}, "context"),
+    ],
+)
+def test_bad_optimizer_and_context_options_name_their_key(kwargs, key):
+    with pytest.raises(ConfigError) as error:
+        make(Elman, 2, **kwargs)
+    assert error.value.key == key

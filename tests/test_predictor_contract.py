@@ -63,6 +63,12 @@ CASES.update(  # the neural base's training past its warm-up: moments, replay ri
         "elman-trained": (Elman, {"hidden": 5, **TRAINING}),
         "gru-trained-bptt2": (GRU, {"hidden": 5, "bptt": 2, **TRAINING}),
         "lstm-trained": (LSTM, {"hidden": 5, **TRAINING}),
+        # per-agent gradient clipping (tight enough to act), the refreshed context, Adam's options
+        "elman-trained-clip-refreshed": (
+            Elman,
+            {"hidden": 5, "clip": 0.05, "context": "refreshed", "betas": (0.5, 0.9), "eps": 1e-3, **TRAINING},
+        ),
+        "gru-trained-clip-refreshed": (GRU, {"hidden": 5, "clip": 0.05, "context": "refreshed", **TRAINING}),
     }
 )
 

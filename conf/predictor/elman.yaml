@@ -17,6 +17,12 @@ inputs: range         # range: their known [0, 1] range, (x - 0.5) * sqrt(12); r
                       # agents, tracked with running / range: gru 6/16 / 14/16, elman 8/16 / 10/16,
                       # an mlp(12) Πmotiv 4/8 / 7/8 (docs/comparison/online_training.md)
 weight_decay: 0.0     # AdamW's decoupled decay (0: Adam); elman, seed 5000: 0.01 tracked 5/8, 0.1 0/8
+betas: [0.9, 0.999]   # the default optimizer's decay rates of its running mean and square of gradients
+eps: 1.0e-08          # the default optimizer's term added to the root of the running square
+clip: 0.0             # largest norm of one agent's gradient in a step, each agent's own (0: no clipping)
+context: kept         # kept: the recurrent state after a pair, as computed before the step's updates;
+                      # refreshed: computed again after them (the candidates then see a context from
+                      # the weights that read it)
 replay: 500           # pairs kept (with their recurrent state) for replay; 0: none (200 tracked 0/8)
 replay_updates: 8     # extra optimizer steps per learned pair, each on replay_batch kept pairs (16: 0/8,
                       # and twice the time); on a prototype agent's stream the Elman's argmax regret

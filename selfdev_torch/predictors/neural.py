@@ -13,13 +13,14 @@ import math
 from collections import deque
 from collections.abc import Callable
 from functools import partial
+from typing import Any
 
 import torch
 
 from selfdev_torch import checks
 from selfdev_torch.predictors.base import Predictor, detach_state, mean_abs_error, squeeze_state
 from selfdev_torch.rng import AgentRNG
-from selfdev_torch.types import State, Tensor
+from selfdev_torch.types import ConfigError, State, Tensor
 
 OptimizerFactory = Callable[..., torch.optim.Optimizer]
 # The paper's training: one step per pair on raw values (with optimizer=SGD at lr). Tests that
@@ -27,6 +28,7 @@ OptimizerFactory = Callable[..., torch.optim.Optimizer]
 INPUT_SCALES = ("range", "running")  # how standardise scales inputs (NeuralPredictor's inputs)
 SQRT_12 = math.sqrt(12.0)  # 1 / the standard deviation of a uniform spread over [0, 1]
 PLAIN = {"standardise": False, "replay": 0, "replay_updates": 0, "warmup": 0}
+CONTEXTS = ("kept", "refreshed")  # which recurrent state learn hands on (NeuralPredictor's context)
 
 
 def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
@@ -56,6 +58,18 @@ class NeuralPredictor(Predictor):
             step shrinks every weight by ``lr · weight_decay`` of itself, so a slope over
             commands the data stopped showing decays instead of staying where the random
             initial weights or old data put it.
+        betas: Adam(W)'s decay rates of its gradient's running mean and square (default
+            optimizer only).
+        eps: Adam(W)'s term added to the root of the running square (default optimizer only).
+        clip: the largest norm of one agent's gradient (over all its weights) in a step; a
+            larger one is scaled down to it, each agent's by its own norm (so agents stay
+            independent, unlike ``torch.nn.utils.clip_grad_norm_`` over the whole population).
+            0: no clipping.
+        context: the recurrent state ``learn`` returns, which the next candidates are predicted
+            from. ``"kept"``: the one computed on the pair before this step's updates (with the
+            weights before them). ``"refreshed"``: computed again from the same earlier state
+            after the updates, so the context the candidates see comes from the weights that
+            read it.
         optimizer: a ``torch.optim`` class or partial (Hydra ``_partial_: true``) taking the
             parameter list; overrides ``lr`` and ``weight_decay``. ``None``: Adam(W) at ``lr``.
         bptt: truncation window k of backpropagation through time, in steps.
@@ -91,6 +105,10 @@ class NeuralPredictor(Predictor):
         hidden: int = 12,
         lr: float = 0.01,
         weight_decay: float = 0.0,
+        betas: Any = (0.9, 0.999),
+        eps: float = 1e-8,
+        clip: float = 0.0,
+        context: str = "kept",
         optimizer: OptimizerFactory | None = None,
         bptt: int = 1,
         standardise: bool = True,
@@ -104,6 +122,10 @@ class NeuralPredictor(Predictor):
         self.hidden = checks.integer("hidden", hidden, 1)
         self.lr = checks.number("lr", lr, 0.0, open_low=True)
         self.weight_decay = checks.number("weight_decay", weight_decay, 0.0)
+        self.betas = _betas(betas)
+        self.eps = checks.number("eps", eps, 0.0)
+        self.clip = checks.number("clip", clip, 0.0)
+        self.context = checks.choice("context", context, CONTEXTS)
         self.bptt = checks.integer("bptt", bptt, 1)
         self.standardise = checks.boolean("standardise", standardise)
         self.inputs = checks.choice("inputs", inputs, INPUT_SCALES)
@@ -129,9 +151,10 @@ class NeuralPredictor(Predictor):
         self.memory = torch.zeros(0)  # the replay ring (A, replay, features), made on the first learn
 
     def _default_optimizer(self) -> OptimizerFactory:
+        options = {"lr": self.lr, "betas": self.betas, "eps": self.eps}
         if self.weight_decay == 0.0:
-            return partial(torch.optim.Adam, lr=self.lr)
-        return partial(torch.optim.AdamW, lr=self.lr, weight_decay=self.weight_decay)
+            return partial(torch.optim.Adam, **options)
+        return partial(torch.optim.AdamW, weight_decay=self.weight_decay, **options)
 
     def shapes(self) -> dict[str, tuple[int, ...]]:
         raise NotImplementedError
@@ -176,6 +199,11 @@ class NeuralPredictor(Predictor):
         if self.replay > 0 and self.replay_updates > 0:
             self._replay()
         self.seen += 1
+        if self.context == "refreshed" and h is not None:
+            with torch.no_grad():
+                h = self._states[0]
+                for step in self._inputs:
+                    _, h = self.forward(step, h)
         return mean_abs_error(prediction[:, 0], target), detach_state(squeeze_state(h))
 
     def _step(self, y: Tensor, target: Tensor) -> None:
@@ -185,7 +213,17 @@ class NeuralPredictor(Predictor):
         loss = 0.5 * ((y - target) ** 2).mean((1, 2)).sum()  # sum over agents: independent grads
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        if self.clip > 0.0:
+            self._clip()
         self.optimizer.step()
+
+    def _clip(self) -> None:
+        """Scales each agent's gradient down to norm ``clip`` where it is longer."""
+        grads = [p.grad for p in self.params.values() if p.grad is not None]
+        squares = sum(g.flatten(1).square().sum(1) for g in grads)
+        scale = (self.clip / (squares.sqrt() + 1e-12)).clamp_max(1.0)
+        for g in grads:
+            g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
 
     def _remember(self, x: Tensor, target: Tensor, state: State) -> None:
         """Writes the pair and the state it was seen in into the replay ring ``(A, replay, F)``."""
@@ -301,6 +339,14 @@ class MLP(NeuralPredictor):
         for i in range(self.layers):
             x = torch.tanh(linear(x, p[f"weight_{i}"], p[f"bias_{i}"]))
         return linear(x, p["weight_out"], p["bias_out"]), None
+
+
+def _betas(value: Any) -> tuple[float, float]:
+    """Adam's two decay rates, each in [0, 1)."""
+    low, high = checks.numbers("betas", value, 2, 0.0)
+    if low >= 1.0 or high >= 1.0:
+        raise ConfigError("betas", f"must be two numbers in [0, 1), got {list(value)!r}")
+    return low, high
 
 
 def _parts(state: State) -> list[Tensor]:
