@@ -312,3 +312,26 @@ def test_bad_optimizer_and_context_options_name_their_key(kwargs, key):
     with pytest.raises(ConfigError) as error:
         make(Elman, 2, **kwargs)
     assert error.value.key == key
+
+
+def test_moments_window_turns_welford_into_moving_moments_past_the_window():
+    """Values 0, 2, 6 with window 2: Welford for the first two (mean 1, variance 1), then rate
+    1/2: mean 1 + 5/2 = 3.5, variance (1 - 1/2)(1 + 25/2) = 6.75."""
+    net = make(MLP, 1, agents=1, hidden=2, moments_window=2)
+    xs = torch.zeros(3, 1, IN_DIM)
+    ys = torch.tensor([0.0, 2.0, 6.0]).view(3, 1, 1)
+    run_learn(net, xs[:2], ys[:2])
+    assert_close(net.stats["y"].mean, torch.tensor([[1.0]]))
+    assert_close(net.stats["y"].std, torch.tensor([[1.0]]))
+    run_learn(net, xs[2:], ys[2:])
+    assert_close(net.stats["y"].mean, torch.tensor([[3.5]]))
+    assert_close(net.stats["y"].std, torch.tensor([[6.75**0.5]]))
+
+
+def test_moments_window_zero_is_welford_bit_for_bit():
+    xs, ys = stream(12, 2, 3)
+    nets = [make(MLP, 3, hidden=4, moments_window=w) for w in (0, 20)]  # 20 > 12 pairs: never moving
+    for net in nets:
+        run_learn(net, xs, ys)
+    assert torch.equal(nets[0].stats["y"].m2, nets[1].stats["y"].m2)
+    assert torch.equal(nets[0].params["weight_out"], nets[1].params["weight_out"])

@@ -68,6 +68,10 @@ CASES.update(  # the neural base's training past its warm-up: moments, replay ri
             Elman,
             {"hidden": 5, "clip": 0.05, "context": "refreshed", "betas": (0.5, 0.9), "eps": 1e-3, **TRAINING},
         ),
+        "mlp-trained-moments-window": (
+            MLP,
+            {"hidden": 8, "moments_window": 5, **TRAINING, "inputs": "running"},
+        ),
         "gru-trained-clip-refreshed": (GRU, {"hidden": 5, "clip": 0.05, "context": "refreshed", **TRAINING}),
     }
 )

@@ -70,6 +70,11 @@ class NeuralPredictor(Predictor):
             weights before them). ``"refreshed"``: computed again from the same earlier state
             after the updates, so the context the candidates see comes from the weights that
             read it.
+        moments_window: 0: the running moments weigh every pair seen alike (Welford). ``n > 0``:
+            past ``n`` pairs they are exponential moving moments of rate ``1/n`` (the same
+            recurrence with ``1/count`` frozen at ``1/n``), so the target scale follows the
+            recent stream: an agent that tracks shrinks its σ targets' spread, and their
+            contrast between commands then weighs more in the loss.
         optimizer: a ``torch.optim`` class or partial (Hydra ``_partial_: true``) taking the
             parameter list; overrides ``lr`` and ``weight_decay``. ``None``: Adam(W) at ``lr``.
         bptt: truncation window k of backpropagation through time, in steps.
@@ -109,6 +114,7 @@ class NeuralPredictor(Predictor):
         eps: float = 1e-8,
         clip: float = 0.0,
         context: str = "kept",
+        moments_window: int = 0,
         optimizer: OptimizerFactory | None = None,
         bptt: int = 1,
         standardise: bool = True,
@@ -126,6 +132,7 @@ class NeuralPredictor(Predictor):
         self.eps = checks.number("eps", eps, 0.0)
         self.clip = checks.number("clip", clip, 0.0)
         self.context = checks.choice("context", context, CONTEXTS)
+        self.moments_window = checks.integer("moments_window", moments_window, 0)
         self.bptt = checks.integer("bptt", bptt, 1)
         self.standardise = checks.boolean("standardise", standardise)
         self.inputs = checks.choice("inputs", inputs, INPUT_SCALES)
@@ -145,8 +152,8 @@ class NeuralPredictor(Predictor):
         self.rng = rng.child("replay")  # drawn after the weights: their values do not change
         self.seen = 0  # pairs learned, the same for every agent
         self.stats = {
-            "x": RunningMoments(agents, in_dim, self.device),
-            "y": RunningMoments(agents, out_dim, self.device),
+            "x": RunningMoments(agents, in_dim, self.device, self.moments_window),
+            "y": RunningMoments(agents, out_dim, self.device, self.moments_window),
         }
         self.memory = torch.zeros(0)  # the replay ring (A, replay, features), made on the first learn
 
@@ -277,21 +284,29 @@ class NeuralPredictor(Predictor):
 
 
 class RunningMoments:
-    """Running mean and variance of a stream ``(A, D)``, per agent and feature (Welford)."""
+    """Running mean and variance of a stream ``(A, D)``, per agent and feature (Welford); past
+    ``window`` values (``window > 0``), exponential moving moments of rate ``1 / window``."""
 
     floor = 1e-4  # smallest standard deviation used: a constant feature is centred, not blown up
 
-    def __init__(self, agents: int, features: int, device: torch.device) -> None:
+    def __init__(self, agents: int, features: int, device: torch.device, window: int = 0) -> None:
+        self.window = window
         self.count = 0
         self.mean = torch.zeros(agents, features, device=device)
-        self.m2 = torch.zeros(agents, features, device=device)
+        self.m2 = torch.zeros(agents, features, device=device)  # count × the variance
         self.std = torch.ones(agents, features, device=device)
 
     def add(self, value: Tensor) -> None:
         self.count += 1
         delta = value.detach() - self.mean
-        self.mean = self.mean + delta / self.count
-        self.m2 = self.m2 + delta * (value.detach() - self.mean)
+        if self.window and self.count > self.window:  # Welford's step with 1/count held at 1/window
+            rate = 1.0 / self.window
+            self.mean = self.mean + delta * rate
+            variance = (1.0 - rate) * (self.m2 / (self.count - 1) + rate * delta * delta)
+            self.m2 = variance * self.count
+        else:
+            self.mean = self.mean + delta / self.count
+            self.m2 = self.m2 + delta * (value.detach() - self.mean)
         self._update_std()
 
     def _update_std(self) -> None:
