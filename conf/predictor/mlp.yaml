@@ -17,14 +17,17 @@ inputs: range         # range: their known [0, 1] range, (x - 0.5) * sqrt(12); r
                       # agents, tracked with running / range: gru 6/16 / 14/16, elman 8/16 / 10/16,
                       # an mlp(12) Πmotiv 4/8 / 7/8 (docs/comparison/online_training.md)
 moments_window: 0     # 0: the running moments weigh all pairs seen alike; n: past n pairs, moving moments
-                      # of rate 1/n (the target scale follows the recent stream)
+                      # of rate 1/n (the target scale follows the recent stream). elman, light_stability,
+                      # seeds 5000-8000 x 8: 300 tracked 22/32, 0 16/32 (McNemar p 0.18: not yet a default)
 weight_decay: 0.0     # AdamW's decoupled decay (0: Adam); elman, seed 5000: 0.01 tracked 5/8, 0.1 0/8
 betas: [0.9, 0.999]   # the default optimizer's decay rates of its running mean and square of gradients
-eps: 1.0e-08          # the default optimizer's term added to the root of the running square
-clip: 0.0             # largest norm of one agent's gradient in a step, each agent's own (0: no clipping)
+                      # (elman, seeds 5000: [0.9, 0.99] tracked 4/8, as the default)
+eps: 1.0e-08          # the default optimizer's term added to the root of the running square (0.001: 3/8)
+clip: 0.0             # largest norm of one agent's gradient in a step, each agent's own (0: no clipping;
+                      # 1.0 tracked 2/8, 0.1 0/8: with Adam it only shrinks the steps on large errors)
 context: kept         # kept: the recurrent state after a pair, as computed before the step's updates;
-                      # refreshed: computed again after them (the candidates then see a context from
-                      # the weights that read it)
+                      # refreshed: computed again after them, so the candidates see a context from the
+                      # weights that read it (seeds 5000 and 6000: 9/16, kept 10/16)
 replay: 500           # pairs kept (with their recurrent state) for replay; 0: none (200 tracked 0/8)
 replay_updates: 8     # extra optimizer steps per learned pair, each on replay_batch kept pairs (16: 0/8,
                       # and twice the time); on a prototype agent's stream the Elman's argmax regret
