@@ -47,9 +47,9 @@ class NeuralPredictor(Predictor):
     (truncated BPTT): the inputs and the states before them are kept, and the network is
     unrolled from the state ``bptt`` steps back. ``bptt = 1`` treats the previous state as an
     input, the classic online Elman training the paper uses. On top of it, by default: Adam,
-    standardisation, a replay window with extra updates and a warm-up (the README's "Neural
-    predictors" gives the measurements behind each default). ``PLAIN`` switches them off:
-    the paper's one SGD step per pair on raw values.
+    standardisation (targets by moving moments), a replay window with extra updates and a
+    warm-up (the README's "Neural predictors" gives the measurements behind each default).
+    ``PLAIN`` switches them off: the paper's one SGD step per pair on raw values.
 
     Args:
         hidden: hidden units.
@@ -74,7 +74,8 @@ class NeuralPredictor(Predictor):
             past ``n`` pairs they are exponential moving moments of rate ``1/n`` (the same
             recurrence with ``1/count`` frozen at ``1/n``), so the target scale follows the
             recent stream: an agent that tracks shrinks its σ targets' spread, and their
-            contrast between commands then weighs more in the loss.
+            contrast between commands then weighs more in the loss (100, the default: the
+            Elman tracks the light in 30 of 32 agents, 16 of 32 with 0).
         optimizer: a ``torch.optim`` class or partial (Hydra ``_partial_: true``) taking the
             parameter list; overrides ``lr`` and ``weight_decay``. ``None``: Adam(W) at ``lr``.
         bptt: truncation window k of backpropagation through time, in steps.
@@ -114,7 +115,7 @@ class NeuralPredictor(Predictor):
         eps: float = 1e-8,
         clip: float = 0.0,
         context: str = "kept",
-        moments_window: int = 0,
+        moments_window: int = 100,
         optimizer: OptimizerFactory | None = None,
         bptt: int = 1,
         standardise: bool = True,
