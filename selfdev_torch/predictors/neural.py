@@ -13,13 +13,14 @@ import math
 from collections import deque
 from collections.abc import Callable
 from functools import partial
+from typing import Any
 
 import torch
 
 from selfdev_torch import checks
 from selfdev_torch.predictors.base import Predictor, detach_state, mean_abs_error, squeeze_state
 from selfdev_torch.rng import AgentRNG
-from selfdev_torch.types import State, Tensor
+from selfdev_torch.types import ConfigError, State, Tensor
 
 OptimizerFactory = Callable[..., torch.optim.Optimizer]
 # The paper's training: one step per pair on raw values (with optimizer=SGD at lr). Tests that
@@ -27,6 +28,7 @@ OptimizerFactory = Callable[..., torch.optim.Optimizer]
 INPUT_SCALES = ("range", "running")  # how standardise scales inputs (NeuralPredictor's inputs)
 SQRT_12 = math.sqrt(12.0)  # 1 / the standard deviation of a uniform spread over [0, 1]
 PLAIN = {"standardise": False, "replay": 0, "replay_updates": 0, "warmup": 0}
+CONTEXTS = ("kept", "refreshed")  # which recurrent state learn hands on (NeuralPredictor's context)
 
 
 def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
@@ -45,9 +47,9 @@ class NeuralPredictor(Predictor):
     (truncated BPTT): the inputs and the states before them are kept, and the network is
     unrolled from the state ``bptt`` steps back. ``bptt = 1`` treats the previous state as an
     input, the classic online Elman training the paper uses. On top of it, by default: Adam,
-    standardisation, a replay window with extra updates and a warm-up (the README's "Neural
-    predictors" gives the measurements behind each default). ``PLAIN`` switches them off:
-    the paper's one SGD step per pair on raw values.
+    standardisation (targets by moving moments), a replay window with extra updates and a
+    warm-up (the README's "Neural predictors" gives the measurements behind each default).
+    ``PLAIN`` switches them off: the paper's one SGD step per pair on raw values.
 
     Args:
         hidden: hidden units.
@@ -56,6 +58,24 @@ class NeuralPredictor(Predictor):
             step shrinks every weight by ``lr · weight_decay`` of itself, so a slope over
             commands the data stopped showing decays instead of staying where the random
             initial weights or old data put it.
+        betas: Adam(W)'s decay rates of its gradient's running mean and square (default
+            optimizer only).
+        eps: Adam(W)'s term added to the root of the running square (default optimizer only).
+        clip: the largest norm of one agent's gradient (over all its weights) in a step; a
+            larger one is scaled down to it, each agent's by its own norm (so agents stay
+            independent, unlike ``torch.nn.utils.clip_grad_norm_`` over the whole population).
+            0: no clipping.
+        context: the recurrent state ``learn`` returns, which the next candidates are predicted
+            from. ``"kept"``: the one computed on the pair before this step's updates (with the
+            weights before them). ``"refreshed"``: computed again from the same earlier state
+            after the updates, so the context the candidates see comes from the weights that
+            read it.
+        moments_window: 0: the running moments weigh every pair seen alike (Welford). ``n > 0``:
+            past ``n`` pairs they are exponential moving moments of rate ``1/n`` (the same
+            recurrence with ``1/count`` frozen at ``1/n``), so the target scale follows the
+            recent stream: an agent that tracks shrinks its σ targets' spread, and their
+            contrast between commands then weighs more in the loss (100, the default: the
+            Elman tracks the light in 30 of 32 agents, 16 of 32 with 0).
         optimizer: a ``torch.optim`` class or partial (Hydra ``_partial_: true``) taking the
             parameter list; overrides ``lr`` and ``weight_decay``. ``None``: Adam(W) at ``lr``.
         bptt: truncation window k of backpropagation through time, in steps.
@@ -91,6 +111,11 @@ class NeuralPredictor(Predictor):
         hidden: int = 12,
         lr: float = 0.01,
         weight_decay: float = 0.0,
+        betas: Any = (0.9, 0.999),
+        eps: float = 1e-8,
+        clip: float = 0.0,
+        context: str = "kept",
+        moments_window: int = 100,
         optimizer: OptimizerFactory | None = None,
         bptt: int = 1,
         standardise: bool = True,
@@ -104,6 +129,11 @@ class NeuralPredictor(Predictor):
         self.hidden = checks.integer("hidden", hidden, 1)
         self.lr = checks.number("lr", lr, 0.0, open_low=True)
         self.weight_decay = checks.number("weight_decay", weight_decay, 0.0)
+        self.betas = _betas(betas)
+        self.eps = checks.number("eps", eps, 0.0)
+        self.clip = checks.number("clip", clip, 0.0)
+        self.context = checks.choice("context", context, CONTEXTS)
+        self.moments_window = checks.integer("moments_window", moments_window, 0)
         self.bptt = checks.integer("bptt", bptt, 1)
         self.standardise = checks.boolean("standardise", standardise)
         self.inputs = checks.choice("inputs", inputs, INPUT_SCALES)
@@ -123,15 +153,16 @@ class NeuralPredictor(Predictor):
         self.rng = rng.child("replay")  # drawn after the weights: their values do not change
         self.seen = 0  # pairs learned, the same for every agent
         self.stats = {
-            "x": RunningMoments(agents, in_dim, self.device),
-            "y": RunningMoments(agents, out_dim, self.device),
+            "x": RunningMoments(agents, in_dim, self.device, self.moments_window),
+            "y": RunningMoments(agents, out_dim, self.device, self.moments_window),
         }
         self.memory = torch.zeros(0)  # the replay ring (A, replay, features), made on the first learn
 
     def _default_optimizer(self) -> OptimizerFactory:
+        options = {"lr": self.lr, "betas": self.betas, "eps": self.eps}
         if self.weight_decay == 0.0:
-            return partial(torch.optim.Adam, lr=self.lr)
-        return partial(torch.optim.AdamW, lr=self.lr, weight_decay=self.weight_decay)
+            return partial(torch.optim.Adam, **options)
+        return partial(torch.optim.AdamW, weight_decay=self.weight_decay, **options)
 
     def shapes(self) -> dict[str, tuple[int, ...]]:
         raise NotImplementedError
@@ -179,6 +210,11 @@ class NeuralPredictor(Predictor):
         if self.replay > 0 and self.replay_updates > 0:
             self._replay()
         self.seen += 1
+        if self.context == "refreshed" and h is not None:
+            with torch.no_grad():
+                h = self._states[0]
+                for step in self._inputs:
+                    _, h = self.forward(step, h)
         return mean_abs_error(prediction[:, 0], target), detach_state(squeeze_state(h))
 
     def _step(self, y: Tensor, target: Tensor) -> None:
@@ -188,7 +224,17 @@ class NeuralPredictor(Predictor):
         loss = 0.5 * ((y - target) ** 2).mean((1, 2)).sum()  # sum over agents: independent grads
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        if self.clip > 0.0:
+            self._clip()
         self.optimizer.step()
+
+    def _clip(self) -> None:
+        """Scales each agent's gradient down to norm ``clip`` where it is longer."""
+        grads = [p.grad for p in self.params.values() if p.grad is not None]
+        squares = sum(g.flatten(1).square().sum(1) for g in grads)
+        scale = (self.clip / (squares.sqrt() + 1e-12)).clamp_max(1.0)
+        for g in grads:
+            g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
 
     def _remember(self, x: Tensor, target: Tensor, state: State) -> None:
         """Writes the pair and the state it was seen in into the replay ring ``(A, replay, F)``."""
@@ -242,21 +288,29 @@ class NeuralPredictor(Predictor):
 
 
 class RunningMoments:
-    """Running mean and variance of a stream ``(A, D)``, per agent and feature (Welford)."""
+    """Running mean and variance of a stream ``(A, D)``, per agent and feature (Welford); past
+    ``window`` values (``window > 0``), exponential moving moments of rate ``1 / window``."""
 
     floor = 1e-4  # smallest standard deviation used: a constant feature is centred, not blown up
 
-    def __init__(self, agents: int, features: int, device: torch.device) -> None:
+    def __init__(self, agents: int, features: int, device: torch.device, window: int = 0) -> None:
+        self.window = window
         self.count = 0
         self.mean = torch.zeros(agents, features, device=device)
-        self.m2 = torch.zeros(agents, features, device=device)
+        self.m2 = torch.zeros(agents, features, device=device)  # count × the variance
         self.std = torch.ones(agents, features, device=device)
 
     def add(self, value: Tensor) -> None:
         self.count += 1
         delta = value.detach() - self.mean
-        self.mean = self.mean + delta / self.count
-        self.m2 = self.m2 + delta * (value.detach() - self.mean)
+        if self.window and self.count > self.window:  # Welford's step with 1/count held at 1/window
+            rate = 1.0 / self.window
+            self.mean = self.mean + delta * rate
+            variance = (1.0 - rate) * (self.m2 / (self.count - 1) + rate * delta * delta)
+            self.m2 = variance * self.count
+        else:
+            self.mean = self.mean + delta / self.count
+            self.m2 = self.m2 + delta * (value.detach() - self.mean)
         self._update_std()
 
     def _update_std(self) -> None:
@@ -304,6 +358,14 @@ class MLP(NeuralPredictor):
         for i in range(self.layers):
             x = torch.tanh(linear(x, p[f"weight_{i}"], p[f"bias_{i}"]))
         return linear(x, p["weight_out"], p["bias_out"]), None
+
+
+def _betas(value: Any) -> tuple[float, float]:
+    """Adam's two decay rates, each in [0, 1)."""
+    low, high = checks.numbers("betas", value, 2, 0.0)
+    if low >= 1.0 or high >= 1.0:
+        raise ConfigError("betas", f"must be two numbers in [0, 1), got {list(value)!r}")
+    return low, high
 
 
 def _parts(state: State) -> list[Tensor]:
