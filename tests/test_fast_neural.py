@@ -32,6 +32,15 @@ TRAININGS = {
     "gru": ["predictor=gru", "actuation.horizon=3"],
     "lstm, AdamW": ["predictor=lstm", "predictor.weight_decay=0.01", "predictor.hidden=8"],
     "elman, own devices": [*ELMAN, "predictor@predictors.motiv=elman", "predictors.motiv.lr=0.003"],
+    "elman, clipped, refreshed context, Πmotiv's own betas and eps": [
+        *ELMAN,
+        "predictor.clip=0.5",
+        "predictor.context=refreshed",
+        "predictor.moments_window=20",
+        "predictor@predictors.motiv=elman",
+        "predictors.motiv.betas=[0.8,0.99]",
+        "predictors.motiv.eps=1e-6",
+    ],
 }
 
 
@@ -52,7 +61,10 @@ def _cfg(overrides: list[str], steps: int, agents: int):
     return compose_config([*overrides, f"steps={steps}", f"agents={agents}"])
 
 
-@pytest.mark.parametrize("name", ["elman", "mlp, 2 layers, AdamW, running inputs", "lstm, AdamW"])
+SHORT = ["elman", "mlp, 2 layers, AdamW, running inputs", "lstm, AdamW"]
+
+
+@pytest.mark.parametrize("name", [*SHORT, "elman, clipped, refreshed context, Πmotiv's own betas and eps"])
 def test_fast_neural_step_equals_the_eager_step_bit_for_bit(name):
     # a short warm-up and replay batch, so that a few steps cover predictions, replay and ties
     rows = compare([*TRAININGS[name], "predictor.warmup=15", "predictor.replay_batch=16"], 40, 3)
@@ -96,7 +108,7 @@ UNSUPPORTED = {
     "predictor=elman predictor@predictors.s=prototype": "predictor Elman has no fast step",
     "predictor=gru predictor.bptt=3": "predictor bptt=3 is not implemented there",
     "predictor=lstm predictor@predictors.m=rls": "predictors.m RLS has no fast step",
-    "predictor=elman +predictor.clip=1.0": "predictor key clip is not implemented there",
+    "predictor=elman +predictor.nesterov=true": "predictor key nesterov is not implemented there",
 }
 
 

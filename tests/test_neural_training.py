@@ -235,23 +235,24 @@ def test_reported_error_carries_no_graph(standardise):
 # --------------------------------------------------------------------------------------------
 
 
-def _sgd_step(clip: float):
-    """One plain SGD step (lr 1) of a 2-agent MLP: the weights before and the change."""
+def _sgd_step(network: type, clip: float):
+    """One plain SGD step (lr 1) of a 2-agent network: the weights before and the change."""
     x, y = stream(1, 2, 3)
-    net = make(MLP, 3, hidden=4, clip=clip, **{**PLAIN, "optimizer": partial(torch.optim.SGD, lr=1.0)})
+    net = make(network, 3, hidden=4, clip=clip, **{**PLAIN, "optimizer": partial(torch.optim.SGD, lr=1.0)})
     before = {k: v.detach().clone() for k, v in net.params.items()}
-    net.learn(x[0], y[0], None)
+    net.learn(x[0], y[0], net.initial_state(2))
     return {k: net.params[k].detach() - before[k] for k in before}
 
 
-def test_clip_scales_each_agents_gradient_to_its_own_norm():
+@pytest.mark.parametrize("network", [MLP, Elman])  # an Elman's two biases share one autograd grad
+def test_clip_scales_each_agents_gradient_to_its_own_norm(network):
     """With SGD at lr 1 the change is minus the gradient: clipped, each agent's change is its
     unclipped one times min(1, clip / its own norm); an agent under the bound is untouched."""
-    free = _sgd_step(0.0)
+    free = _sgd_step(network, 0.0)
     norms = torch.sqrt(sum(d.flatten(1).square().sum(1) for d in free.values()))
     assert not torch.isclose(norms[0], norms[1])
     bound = float(norms.mean())  # between the two agents' norms: one is clipped, the other not
-    clipped = _sgd_step(bound)
+    clipped = _sgd_step(network, bound)
     scale = (bound / norms).clamp_max(1.0)
     assert (scale < 1).sum() == 1
     for name, change in free.items():

@@ -115,6 +115,11 @@ class Pair:
         self.cache = forward(predictor, _inputs(predictor, x[:, None]), state)
         self.state = None if isinstance(predictor, MLP) else detach_state(squeeze_state(self.cache[-1]))
 
+    def refresh(self) -> None:
+        """``context: refreshed``: the state handed on, computed again with the updated weights."""
+        p = self.predictor
+        self.state = detach_state(squeeze_state(forward(p, _inputs(p, self.x[:, None]), self.before)[-1]))
+
     def error(self) -> Tensor:
         """The error of the prediction before the update (the eager learn's), warm-up ties included."""
         p, y = self.predictor, self.cache[0]
@@ -133,7 +138,7 @@ def learn(pairs: list[Pair]) -> None:
         p.stats["y"].add(pair.target)
     adam(
         [
-            (pair, gradients(pair.predictor, pair.cache, _targets(pair.predictor, pair.target[:, None])))
+            (pair, clipped(pair.predictor, pair.cache, _targets(pair.predictor, pair.target[:, None])))
             for pair in pairs
         ]
     )
@@ -148,10 +153,24 @@ def learn(pairs: list[Pair]) -> None:
             if update < len(drawn):
                 x, target, state = drawn[update]
                 cache = forward(pair.predictor, x, state)
-                step.append((pair, gradients(pair.predictor, cache, target)))
+                step.append((pair, clipped(pair.predictor, cache, target)))
         adam(step)
     for pair in pairs:
         pair.predictor.seen += 1
+        if pair.predictor.context == "refreshed" and pair.state is not None:
+            pair.refresh()
+
+
+def clipped(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Grads:
+    """:func:`gradients`, each agent's scaled down to norm ``p.clip`` where longer
+    (:meth:`NeuralPredictor._clip`'s ops, in the same order)."""
+    grads = gradients(p, cache, target)
+    if p.clip > 0.0:
+        squares = sum(g.flatten(1).square().sum(1) for g in grads)
+        scale = (p.clip / (squares.sqrt() + 1e-12)).clamp_max(1.0)
+        for g in grads:
+            g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+    return grads
 
 
 def _draws(p: NeuralPredictor) -> list[tuple[Tensor, Tensor, State]]:
@@ -315,9 +334,18 @@ def _weight(x: Tensor, delta: Tensor) -> Tensor:
 
 def adam(step: list[tuple[Pair, Grads]]) -> None:
     """One ``torch.optim.Adam``/``AdamW`` step (its single-tensor arithmetic, ``_single_tensor_adam``)
-    of every device in ``step``, as ``_foreach`` ops over all their weights at once."""
-    if not step:
-        return
+    of every device in ``step``, as ``_foreach`` ops over the weights of the devices that share
+    ``betas`` and ``eps`` at once."""
+    groups: dict[tuple, list[tuple[Pair, Grads]]] = {}
+    for pair, grads in step:
+        group = pair.predictor.optimizer.param_groups[0]
+        groups.setdefault((tuple(group["betas"]), group["eps"]), []).append((pair, grads))
+    for shared in groups.values():
+        _adam(shared)
+
+
+def _adam(step: list[tuple[Pair, Grads]]) -> None:
+    """:func:`adam` for devices of the same ``betas`` and ``eps``."""
     params, grads, avgs, squares, steps, denominators, sizes = [], [], [], [], [], [], []
     for pair, g in step:
         optimizer = pair.predictor.optimizer

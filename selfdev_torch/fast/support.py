@@ -59,6 +59,7 @@ SHARED = ("capacity", "k", "every", "replace")
 NEURAL = (Elman, GRU, LSTM, MLP)  # the neural step's predictors (fast/neural.py), bptt = 1
 NEURAL_KEYS = HYDRA | {"hidden", "lr", "weight_decay", "optimizer", "bptt", "standardise", "inputs"}
 NEURAL_KEYS |= {"replay", "replay_updates", "replay_batch", "warmup"}
+NEURAL_KEYS |= {"betas", "eps", "clip", "context", "moments_window"}
 OPTIMIZERS = (torch.optim.Adam, torch.optim.AdamW)  # the default optimizer (optimizer: null)
 # Adam's options the neural step implements, at these values (the default optimizer's)
 ADAM_FLAGS = {"amsgrad": False, "maximize": False, "capturable": False, "differentiable": False}

@@ -230,11 +230,11 @@ class NeuralPredictor(Predictor):
 
     def _clip(self) -> None:
         """Scales each agent's gradient down to norm ``clip`` where it is longer."""
-        grads = [p.grad for p in self.params.values() if p.grad is not None]
-        squares = sum(g.flatten(1).square().sum(1) for g in grads)
+        params = [p for p in self.params.values() if p.grad is not None]
+        squares = sum(p.grad.flatten(1).square().sum(1) for p in params)
         scale = (self.clip / (squares.sqrt() + 1e-12)).clamp_max(1.0)
-        for g in grads:
-            g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+        for p in params:  # not in place: autograd hands an Elman's two biases one shared tensor
+            p.grad = p.grad * scale.view(-1, *([1] * (p.grad.dim() - 1)))
 
     def _remember(self, x: Tensor, target: Tensor, state: State) -> None:
         """Writes the pair and the state it was seen in into the replay ring ``(A, replay, F)``."""
