@@ -61,14 +61,28 @@ class Prototype(Predictor):
         self.inputs = torch.zeros(agents, self.capacity, in_dim, device=self.device)
         self.targets = torch.full((agents, self.capacity, out_dim), 0.5, device=self.device)
         self.replace = checks.choice("replace", replace, ("nearest", "oldest"))
+        # the memory as search keys, feature-major: [x, 1, |x|²] of each slot, |x|² = inf while
+        # empty, for squared distances by one batched matmul (_nearest); slots padded to BLOCK
+        self.keys = torch.zeros(agents, in_dim + 2, _padded(self.capacity), device=self.device)
+        self.keys[:, in_dim] = 1.0
+        self.keys[:, in_dim + 1] = torch.inf
         self.count = 0  # prototypes stored: the same for every agent (one insertion per step)
         self.inserted = 0  # insertions so far; with replace=oldest, the next slot is inserted % capacity
         self.steps = 0
 
     def _nearest(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        """Distances and indices of the k nearest prototypes; ``x (A, N, D)`` → ``(A, N, k)``."""
-        distance = torch.cdist(x, self.inputs[:, : self.count])  # (A, N, count)
-        return torch.topk(distance, min(self.k, self.count), dim=-1, largest=False)
+        """Distances and indices of the k nearest prototypes; ``x (A, N, D)`` → ``(A, N, k)``.
+
+        Squared distances ``|x|² − 2x·y + |y|²`` by one matmul with the stored keys (as
+        ``torch.cdist`` computes them beyond 25 points, without building ``[y, 1, |y|²]`` again
+        at each search), over the filled slots rounded up to ``BLOCK`` (empty ones lie at
+        infinity), so a compiled graph sees few shapes as the memory fills; the k nearest are
+        chosen on the squared distances and only theirs are square-rooted.
+        """
+        query = torch.cat([x * -2.0, _norm2(x)[..., None], torch.ones_like(x[..., :1])], dim=-1)
+        squared = torch.matmul(query, self.keys[:, :, : _padded(self.count)])  # (A, N, slots)
+        nearest, index = torch.topk(squared, min(self.k, self.count), dim=-1, largest=False)
+        return nearest.clamp_min(0.0).sqrt(), index
 
     def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         if self.count == 0:
@@ -116,6 +130,8 @@ class Prototype(Predictor):
             self.inserted += 1
             self.inputs[agent, slot] = x
             self.targets[agent, slot] = target
+            self.keys[agent, : x.shape[1], slot] = x
+            self.keys[agent, -1, slot] = _norm2(x)
         elif nearest is not None:
             self.targets[agent, nearest] += self.rate * (target - self.targets[agent, nearest])
         self.steps += 1
@@ -133,6 +149,26 @@ class Prototype(Predictor):
     def load_state_dict(self, state: dict) -> None:
         self.inputs, self.targets = state["inputs"].clone(), state["targets"].clone()
         self.count, self.inserted, self.steps = state["count"], state["inserted"], state["steps"]
+        self.keys[:, : self.in_dim, : self.capacity] = self.inputs.transpose(1, 2)
+        self.keys[:, -1] = torch.inf
+        self.keys[:, -1, : self.count] = _norm2(self.inputs[:, : self.count])
+
+
+BLOCK = 16  # slots per block of the neighbour search
+
+
+def _padded(count: int) -> int:
+    """``count`` rounded up to a whole number of blocks."""
+    return -(-count // BLOCK) * BLOCK
+
+
+def _norm2(x: Tensor) -> Tensor:
+    """``|x|²`` over the last dimension, summed column by column in a fixed order, so that a
+    row's value does not depend on the shape it is computed in (insertion, resume)."""
+    total = x[..., 0] * x[..., 0]
+    for j in range(1, x.shape[-1]):
+        total = total + x[..., j] * x[..., j]
+    return total
 
 
 def _local_linear(offsets: Tensor, targets: Tensor, weight: Tensor, ridge: float) -> Tensor:
