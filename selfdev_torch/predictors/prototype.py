@@ -151,7 +151,8 @@ class Prototype(Predictor):
         self.count, self.inserted, self.steps = state["count"], state["inserted"], state["steps"]
         self.keys[:, : self.in_dim, : self.capacity] = self.inputs.transpose(1, 2)
         self.keys[:, -1] = torch.inf
-        self.keys[:, -1, : self.count] = _norm2(self.inputs[:, : self.count])
+        for slot in range(self.count):  # as stored: one (A, D) row at a time, so bit for bit
+            self.keys[:, -1, slot] = _norm2(self.inputs[:, slot].contiguous())
 
 
 BLOCK = 16  # slots per block of the neighbour search
@@ -163,12 +164,8 @@ def _padded(count: int) -> int:
 
 
 def _norm2(x: Tensor) -> Tensor:
-    """``|x|²`` over the last dimension, summed column by column in a fixed order, so that a
-    row's value does not depend on the shape it is computed in (insertion, resume)."""
-    total = x[..., 0] * x[..., 0]
-    for j in range(1, x.shape[-1]):
-        total = total + x[..., j] * x[..., j]
-    return total
+    """``|x|²`` over the last dimension."""
+    return x.square().sum(-1)
 
 
 def _local_linear(offsets: Tensor, targets: Tensor, weight: Tensor, ridge: float) -> Tensor:
