@@ -209,6 +209,32 @@ def test_the_thread_tuner_keeps_the_faster_count_and_times_again():
         torch.set_num_threads(threads)
 
 
+def test_the_thread_tuner_times_again_when_the_steps_grow_slower():
+    """A memory filling up: the trial at the start (one thread won) is made again once the
+    steps are twice as slow, not only after ``every`` steps."""
+    from selfdev_torch.fast.threads import ThreadTuner
+
+    threads = torch.get_num_threads()
+    work, now = [1.0], [0.0]
+    cost = {1: 1.0, 2: 1.5}  # small steps: two threads slower
+
+    def step():
+        now[0] += work[0] * cost[torch.get_num_threads()]
+        return torch.get_num_threads()
+
+    tuner = ThreadTuner(2, every=100, trial=3, clock=lambda: now[0], full=lambda: False)
+    try:
+        assert [tuner.step(step) for _ in range(4 + 10)] == [1, 1, 1, 2] + [1] * 10
+        work[0], cost[2] = 2.5, 0.6  # the steps grew: two threads now faster
+        chosen = [tuner.step(step) for _ in range(3 + 6)]
+        assert chosen == [1, 1, 1] + [1, 1, 1, 2, 2, 2]  # 3 slow steps, then the trial: 2 won
+        assert [tuner.step(step) for _ in range(5)] == [2] * 5
+        work[0] = 2.6  # slower by less than GROWTH: no trial
+        assert [tuner.step(step) for _ in range(5)] == [2] * 5
+    finally:
+        torch.set_num_threads(threads)
+
+
 @pytest.mark.slow
 def test_the_trajectory_does_not_depend_on_the_thread_count(make_cfg):
     """The tuner's premise: each op of the step splits rows over threads, never a sum."""

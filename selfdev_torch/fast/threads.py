@@ -9,7 +9,11 @@ instead of 1 ms, and 256 agents' steps ran 3x slower. So:
 - while the machine is full (1-minute load average at least its cores), one thread, untimed;
 - otherwise a trial: a few steps with one thread, then with ``threads``, stopped at its first
   step if that one is already slower than the one-thread steps; the faster count is kept;
-- the trial comes again after ``every`` steps, twice as long after each trial one thread won.
+- the trial comes again after ``every`` steps, twice as long after each trial one thread won,
+  and at once when the steps since have grown ``GROWTH`` times slower than the trial's: a
+  prototype memory fills as a run goes, so a trial at its first steps, on an empty memory,
+  says little about its later ones (one thread won there, and a 256-agent run kept one thread
+  to its end: half the benchmark's speed, which timed its trial at step 20).
 
 The numbers do not depend on the choice: every op of the step splits its work over rows, never
 inside a sum (tests/test_fast.py checks 1 and 2 threads give the same trajectory).
@@ -26,6 +30,7 @@ from typing import TypeVar
 import torch
 
 T = TypeVar("T")
+GROWTH = 2.0  # a step this many times slower than at the last trial calls a new one
 
 
 def machine_is_full() -> bool:
@@ -61,6 +66,8 @@ class ThreadTuner:
         self.single: list[float] = []  # the trial's one-thread step times
         self.multi: list[float] = []  # its `threads` step times
         self.chosen = 1
+        self.reference: float | None = None  # the chosen count's step time at the last trial
+        self.recent: list[float] = []  # the last steps' times since
 
     def step(self, step: Callable[[], T]) -> T:
         """Runs ``step()`` with the thread count of this point of the schedule."""
@@ -68,8 +75,12 @@ class ThreadTuner:
             return step()
         if self.wait > 0:
             self.wait -= 1
-            return step()
+            began = self.clock()
+            result = step()
+            self._watch(self.clock() - began)
+            return result
         if not self.single and self.full():
+            self.reference = None  # untimed: the next trial comes on the schedule
             self._keep(1)
             return step()
         timing = self.single if len(self.single) < self.trial else self.multi
@@ -81,12 +92,22 @@ class ThreadTuner:
             hopeless = min(self.multi) >= median(self.single)  # its best step is already slower
             if hopeless or len(self.multi) == self.trial:
                 won = not hopeless and median(self.multi) < median(self.single)
+                self.reference = median(self.multi if won else self.single)
                 self._keep(self.threads if won else 1)
         return result
 
+    def _watch(self, seconds: float) -> None:
+        """Calls a trial now if the last ``trial`` steps were all ``GROWTH`` times slower than
+        the chosen count's at the last trial (one slow step, a descheduling, does not)."""
+        if self.reference is None:
+            return
+        self.recent = [*self.recent[-(self.trial - 1) :], seconds]
+        if len(self.recent) == self.trial and min(self.recent) > GROWTH * self.reference:
+            self.wait, self.interval, self.recent = 0, self.every, []
+
     def _keep(self, threads: int) -> None:
         """Uses ``threads`` until the next trial."""
-        self.chosen, self.single, self.multi = threads, [], []
+        self.chosen, self.single, self.multi, self.recent = threads, [], [], []
         self.interval = self.every if threads > 1 else self.interval
         self.wait = self.interval
         if threads == 1:
