@@ -8,10 +8,12 @@
 The baseline is the loop a user writes first, not the project's step
 (selfdev_torch/fast/bench.py): one agent, ``nn.RNNCell`` plus ``nn.Linear`` for each of Πm, Πs,
 Πmotiv, Adam through autograd, N=25, T=5, one agent after another. Each project configuration is
-built from the real Hydra config, warmed up, then timed over ``--steps`` steps (no TensorBoard, no files), and
-printed with its ratio to the baseline, its memory per agent (the agent's state) and
-``compile_s`` (the time to its first step). The machine is shared: read the ratios, and the
-load printed at the top.
+run as ``selfdev-run`` runs it, ``--steps`` steps from its start with TensorBoard and the run
+folder (a temporary one), and its figures are that run's own metrics.json: agent-steps/s
+(its first step left out) and ``compile_s`` (the time to that first step); printed with the
+ratio to the baseline and the memory per agent (the agent's state). A prototype memory fills
+one slot a step, so a longer run is slower per step: compare runs of the same ``--steps``.
+The machine is shared: read the ratios, and the load printed at the top.
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, nargs="+", default=[1], help="torch CPU threads to time")
     parser.add_argument("--compile", nargs="+", default=["auto"], help="values of the compile key to time")
     parser.add_argument("--steps", type=int, default=300, help="timed steps per configuration")
-    parser.add_argument("--warmup", type=int, default=20, help="untimed steps before timing")
+    parser.add_argument("--warmup", type=int, default=20, help="untimed baseline steps before timing it")
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     parser.add_argument("--override", nargs="*", default=[], help="extra Hydra overrides")
     parser.add_argument("--profile", action="store_true", help="cProfile the timed steps (slows them)")
@@ -74,7 +76,7 @@ def main() -> None:
                 for agents in args.agents:
                     overrides = [*LOOPS[loop], *args.override, f"device={args.device}"]
                     overrides += [f"threads={threads}", f"compile={compile_value}"]
-                    row = measure(overrides, agents, args.steps, args.warmup, args.profile)
+                    row = measure(overrides, agents, args.steps, args.profile)
                     row.update(loop=loop, agents=agents, threads=threads, compile=compile_value)
                     results.append(row)
                     rate = row["agent_steps_per_s"]

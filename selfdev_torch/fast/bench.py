@@ -13,14 +13,15 @@ from __future__ import annotations
 import cProfile
 import math
 import pstats
+import tempfile
 import time
+from pathlib import Path
 
 import torch
 from torch import nn
 
 from selfdev_torch.config import compose_config
-from selfdev_torch.outputs import Recorder
-from selfdev_torch.run import build, simulation_for
+from selfdev_torch.run import Runner, build
 
 
 class PlainLoop:
@@ -102,40 +103,28 @@ def time_baseline(steps: int, warmup: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def measure(overrides: list[str], agents: int, steps: int, warmup: int, profile: bool = False) -> dict:
-    """Agent-steps/s of ``steps`` steps after ``warmup`` untimed ones, memory per agent, compile_s."""
-    cfg = compose_config([*overrides, f"agents={agents}", f"steps={warmup + steps}"])
-    agent, env, dev = build(cfg)
-    recorder = Recorder(agents, warmup + steps, dev, cfg.log.flush_every)
-    began = time.perf_counter()
-    sim = simulation_for(cfg, agent, env)
-    sim.run(1, recorder, progress=False)
-    compile_s = time.perf_counter() - began
-    sim.run(warmup, recorder, progress=False, start=1)
-    _synchronize(dev)
+def measure(overrides: list[str], agents: int, steps: int, profile: bool = False) -> dict:
+    """A ``steps``-step run as ``selfdev-run`` makes it (:class:`Runner`: rows, TensorBoard,
+    trajectory.npz and metrics.json, into a temporary folder): its ``agent_steps_per_s`` and
+    ``compile_s`` from metrics.json, so the benchmark's figures are the app's, over the same
+    steps; and the memory per agent (the agent's state)."""
+    cfg = compose_config([*overrides, f"agents={agents}", f"steps={steps}", "checkpoint.every=0"])
+    agent, env, _ = build(cfg)
     profiler = cProfile.Profile() if profile else None
-    start = time.perf_counter()
-    if profiler:
-        profiler.enable()
-    sim.run(warmup + steps, recorder, progress=False, start=warmup)
-    recorder.flush()
-    _synchronize(dev)
-    seconds = time.perf_counter() - start
-    if profiler:
-        profiler.disable()
-        pstats.Stats(profiler).sort_stats("tottime").print_stats(15)
-    state = _tensor_bytes(sim.state_dict())
+    with tempfile.TemporaryDirectory(prefix="selfdev-bench-") as folder:
+        runner = Runner(cfg, agent, env, Path(folder), resume=False)
+        if profiler:
+            profiler.enable()
+        metrics = runner.run()
+        if profiler:
+            profiler.disable()
+            pstats.Stats(profiler).sort_stats("tottime").print_stats(15)
     return {
-        "agent_steps_per_s": agents * steps / seconds,
-        "bytes_per_agent": state / agents,
-        "compile_s": compile_s,
-        "fast": type(sim).__name__ != "Simulation",
+        "agent_steps_per_s": metrics["agent_steps_per_s"],
+        "bytes_per_agent": _tensor_bytes(runner.simulation.state_dict()) / agents,
+        "compile_s": metrics["compile_s"],
+        "fast": metrics["step"] == "fast",
     }
-
-
-def _synchronize(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize()
 
 
 def _tensor_bytes(value: object) -> int:
