@@ -111,7 +111,6 @@ class Prototype(Predictor):
 
     def learn_from(self, x: Tensor, target: Tensor, found: tuple[Tensor, Tensor] | None) -> Tensor:
         """:meth:`learn` given :meth:`search`'s result on this memory; returns the error before it."""
-        agent = torch.arange(x.shape[0], device=x.device)
         nearest = None  # the nearest prototype of each agent; one search serves both uses
         if found is None:
             prediction = torch.full_like(target, 0.5)
@@ -121,21 +120,34 @@ class Prototype(Predictor):
             nearest = index[:, 0, 0]
         error = mean_abs_error(prediction, target)
         if self.steps % self.every == 0:
-            if self.count < self.capacity or self.replace == "oldest":
-                slot = torch.full_like(agent, self.inserted % self.capacity)
-                self.count = min(self.count + 1, self.capacity)
-            else:  # full, so not empty: the nearest prototype exists
-                assert nearest is not None
-                slot = nearest
-            self.inserted += 1
-            self.inputs[agent, slot] = x
-            self.targets[agent, slot] = target
-            self.keys[agent, : x.shape[1], slot] = x
-            self.keys[agent, -1, slot] = _norm2(x)
+            self._insert(x, target, nearest)
         elif nearest is not None:
+            agent = torch.arange(x.shape[0], device=x.device)
             self.targets[agent, nearest] += self.rate * (target - self.targets[agent, nearest])
         self.steps += 1
         return error
+
+    def _insert(self, x: Tensor, target: Tensor, nearest: Tensor | None) -> None:
+        """Stores the pair ``x (A, D_in)``, ``target (A, D_out)``: in the next slot (the same
+        for every agent) while there is room or with ``replace=oldest``, else over each agent's
+        nearest prototype."""
+        if self.count < self.capacity or self.replace == "oldest":
+            slot = self.inserted % self.capacity
+            self.count = min(self.count + 1, self.capacity)
+            rows = (slice(None), slot)
+            column = (slice(None), slice(None, x.shape[1]), slot)
+            norm = (slice(None), -1, slot)
+        else:  # full, so not empty: the nearest prototype exists
+            assert nearest is not None
+            agent = torch.arange(x.shape[0], device=x.device)
+            rows = (agent, nearest)
+            column = (agent, slice(None, x.shape[1]), nearest)
+            norm = (agent, -1, nearest)
+        self.inserted += 1
+        self.inputs[rows] = x
+        self.targets[rows] = target
+        self.keys[column] = x
+        self.keys[norm] = _norm2(x)
 
     def state_dict(self) -> dict:
         return {
