@@ -44,6 +44,12 @@ def _mix32_int(x: int) -> int:
     return x ^ (x >> 16)
 
 
+def to_uniform(bits: Tensor, low: float = 0.0, high: float = 1.0) -> Tensor:
+    """32-bit integers → uniform floats in ``[low, high)`` (their top 24 bits)."""
+    unit = (bits >> 8).to(torch.get_default_dtype()) * (1.0 / (1 << 24))
+    return low + (high - low) * unit
+
+
 class AgentRNG:
     """Independent random streams for ``A`` agents, keyed by their seeds ``seeds (A,)``."""
 
@@ -85,8 +91,15 @@ class AgentRNG:
 
         (``high`` itself can come out through float rounding when ``|low| >> high - low``.)
         """
-        unit = (self.bits(shape) >> 8).to(torch.get_default_dtype()) * (1.0 / (1 << 24))
-        return low + (high - low) * unit
+        return to_uniform(self.bits(shape), low, high)
+
+    def bits_ahead(self, count: int, draws: int) -> Tensor:
+        """What :meth:`bits` ``((count,))`` gives at each of the next ``draws`` draws, in one
+        call: ``(A, draws, count)``; the stream does not advance."""
+        index = torch.arange(count, device=self.device, dtype=torch.int64)
+        ahead = [_mix32_int(self._counter + d) for d in range(draws)]
+        draw = _mix32(self._key[:, None] ^ torch.tensor(ahead, device=self.device))  # (A, draws)
+        return _mix32(_mix32(draw[:, :, None] ^ index) ^ self._key[:, None, None])
 
     def normal(self, shape: tuple[int, ...]) -> Tensor:
         """Standard normal floats ``(A, *shape)`` (Box–Muller)."""

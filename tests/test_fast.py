@@ -286,3 +286,18 @@ def test_benchmark_judges_each_goal_by_rate_and_ratio():
     assert module.verdict("default", 256, 2, 29_999, 1).endswith(": missed")
     assert module.verdict("default", 256, 2, 30_000, 1).endswith(": met")
     assert module.verdict("default", 64, 2, 1e9, 1) == ""  # no goal set there
+
+
+def test_lookahead_draws_what_the_stream_draws():
+    """The fast step's selection draws, made 64 steps at a time, are the stream's own numbers,
+    of every size up to its count, across the ends of its blocks, and the counter follows."""
+    from selfdev_torch.fast.prototype import Lookahead
+    from selfdev_torch.rng import AgentRNG
+
+    plain, ahead = AgentRNG.for_population(3, 5), AgentRNG.for_population(3, 5)
+    lookahead = Lookahead(ahead, 7)
+    assert lookahead.draws == 64
+    for t in range(150):
+        shape = ((7,), (), (3,), (9,))[t % 4]  # (9,): more than it holds, drawn directly
+        assert torch.equal(lookahead.uniform(shape, -1.0, 2.0), plain.uniform(shape, -1.0, 2.0)), t
+        assert ahead.state_dict() == plain.state_dict()

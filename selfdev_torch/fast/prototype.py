@@ -24,6 +24,7 @@ import torch
 
 from selfdev_torch.actuation import GridCandidates, clip_to_reach
 from selfdev_torch.predictors import Prototype
+from selfdev_torch.rng import AgentRNG, to_uniform
 from selfdev_torch.run import Simulation
 from selfdev_torch.types import Tensor
 
@@ -53,7 +54,7 @@ class FastSimulation(Simulation):
         elif actuation.reachable:
             commands, copies = clip_to_reach(commands, *a.normalisation.reach(a.s))
         returns = self._anticipate(commands)
-        choice = actuation.select(returns, a.rng, copies)
+        choice = actuation.select(returns, self._lottery(a.rng, commands.shape[1]), copies)
         agent = torch.arange(a.agents, device=a.device)
         command, expected = commands[agent, choice], returns[agent, choice]
         if a.sm_previous is None:
@@ -62,6 +63,12 @@ class FastSimulation(Simulation):
             error_m = a.predictors.m.learn_from(a.sm_previous, command, a.predictors.m.search(a.sm_previous))
         a.sm = torch.cat([command, a.s], dim=-1)
         return a.normalisation.motor_units(command), expected, error_m
+
+    def _lottery(self, rng: AgentRNG, count: int) -> Lookahead:
+        """The selection's stream, its draws made many steps at a time."""
+        if getattr(self, "lookahead", None) is None or self.lookahead.rng is not rng:
+            self.lookahead = Lookahead(rng, count)
+        return self.lookahead
 
     def _anticipate(self, commands: Tensor) -> Tensor:
         """:meth:`Actuation.anticipate` (eq 15) with one search per rollout step for Πs and Πmotiv."""
@@ -90,6 +97,30 @@ class FastSimulation(Simulation):
         error_motiv = a.predictors.motiv.learn_from(a.sm, motiv, found)
         a.s, a.motiv, a.sm_previous = s_next, motiv, a.sm
         return motiv, error_s, error_motiv
+
+
+class Lookahead:
+    """:meth:`AgentRNG.uniform` of at most ``count`` numbers, the same numbers, but drawn
+    ``draws`` steps at a time (:meth:`AgentRNG.bits_ahead`): one agent's selection draw costs
+    about 40 small ops, a tenth of its step. The stream's counter advances as it would."""
+
+    ELEMENTS = 1 << 16  # the most numbers drawn ahead at once
+
+    def __init__(self, rng: AgentRNG, count: int) -> None:
+        self.rng, self.count = rng, count
+        self.draws = max(1, min(64, self.ELEMENTS // (rng.agents * count)))
+        self.start, self.block = 0, None
+
+    def uniform(self, shape: tuple[int, ...], low: float = 0.0, high: float = 1.0) -> Tensor:
+        size = math.prod(shape)
+        if size > self.count:
+            return self.rng.uniform(shape, low, high)
+        counter = self.rng._counter  # bits of draw c, element j, depend on (key, c, j) alone
+        if self.block is None or not self.start <= counter < self.start + self.draws:
+            self.start, self.block = counter, self.rng.bits_ahead(self.count, self.draws)
+        self.rng._counter += 1
+        bits = self.block[:, counter - self.start, :size]
+        return to_uniform(bits.reshape(self.rng.agents, *shape), low, high)
 
 
 def _predict(predictor: Prototype, x: Tensor, found: tuple[Tensor, Tensor] | None) -> Tensor:
