@@ -80,7 +80,7 @@ class Prototype(Predictor):
         chosen on the squared distances and only theirs are square-rooted.
         """
         query = torch.cat([x * -2.0, _norm2(x)[..., None], torch.ones_like(x[..., :1])], dim=-1)
-        squared = torch.matmul(query, self.keys[:, :, : _padded(self.count)])  # (A, N, slots)
+        squared = torch.bmm(query, self.keys[:, :, : _padded(self.count)])  # (A, N, slots)
         nearest, index = torch.topk(squared, min(self.k, self.count), dim=-1, largest=False)
         return nearest.clamp_min(0.0).sqrt(), index
 
@@ -91,13 +91,12 @@ class Prototype(Predictor):
 
     def _combine(self, x: Tensor, distance: Tensor, index: Tensor) -> Tensor:
         """The prediction at ``x (A, N, D_in)`` from its k nearest prototypes ``(A, N, k)``."""
-        weight = 1.0 / (distance + 1e-6)
+        weight = torch.reciprocal(distance + 1e-6)
         weight = weight / weight.sum(-1, keepdim=True)  # (A, N, k)
-        agent = torch.arange(x.shape[0], device=x.device)[:, None, None]
-        neighbours = self.targets[agent, index]  # (A, N, k, D_out)
+        neighbours = _rows(self.targets, index)  # (A, N, k, D_out)
         if self.ridge is None or index.shape[-1] < 2:
             return (weight[..., None] * neighbours).sum(-2)
-        offsets = self.inputs[agent, index] - x[:, :, None, :]  # (A, N, k, D_in)
+        offsets = _rows(self.inputs, index) - x[:, :, None, :]  # (A, N, k, D_in)
         return _local_linear(offsets, neighbours, weight, self.ridge)
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
@@ -173,6 +172,13 @@ BLOCK = 16  # slots per block of the neighbour search
 def _padded(count: int) -> int:
     """``count`` rounded up to a whole number of blocks."""
     return -(-count // BLOCK) * BLOCK
+
+
+def _rows(memory: Tensor, index: Tensor) -> Tensor:
+    """``memory[a, index[a, n, j]]`` of ``memory (A, C, D)``: ``(A, N, k, D)``, by one gather."""
+    agents, n, k = index.shape
+    flat = index.reshape(agents, n * k, 1).expand(-1, -1, memory.shape[-1])
+    return memory.gather(1, flat).view(agents, n, k, -1)
 
 
 def _norm2(x: Tensor) -> Tensor:
