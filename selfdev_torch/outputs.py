@@ -154,7 +154,7 @@ class Recorder:
 
     def record(self, row: dict[str, Tensor]) -> None:
         """One step's values, each ``(A,)``, keyed as ``keys`` (others are ignored)."""
-        self._buffer[self._held] = torch.stack([row[k] for k in self.keys])
+        torch.stack([row[k] for k in self.keys], out=self._buffer[self._held])  # no temporary
         self._held += 1
         if self._held == self.flush_every:
             self.flush()
@@ -186,17 +186,26 @@ class Recorder:
                 raise
         self.done = end
         if self.writer is not None:
-            means = rows.mean(-1)  # (n, K)
-            for i, key in enumerate(self.keys):
-                tag = TB_TAGS.get(key, key.replace("_", "/", 1))  # disagreement_s -> disagreement/s
-                for j in range(len(rows)):
-                    self.writer.add_scalar(tag, means[j, i], start + j)
+            write_means(self.writer, self.keys, rows.mean(-1), start)
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """The steps done, as ``{key: (A, done)}`` (read from the store, if any)."""
         if self.store is not None:
             return {key: self.store.array(key, self.done) for key in self.keys}
         return {key: self.arrays[i, :, : self.done] for i, key in enumerate(self.keys)}  # type: ignore[index]
+
+
+def write_means(writer: Any, keys: Sequence[str], means: np.ndarray, start: int) -> None:
+    """The agent means ``(n, K)`` of steps ``start, ...`` as TensorBoard scalars (TB_TAGS), one
+    event per step holding every key: what ``add_scalar`` per key and step writes, read alike,
+    at a sixth of its cost (it was a third of a one-agent run)."""
+    from tensorboard.compat.proto.summary_pb2 import Summary
+
+    tags = [TB_TAGS.get(key, key.replace("_", "/", 1)) for key in keys]  # disagreement_s -> disagreement/s
+    events = writer._get_file_writer()
+    for j, row in enumerate(means.tolist()):
+        values = [Summary.Value(tag=tag, simple_value=value) for tag, value in zip(tags, row, strict=True)]
+        events.add_summary(Summary(value=values), start + j)
 
 
 def _first_nonfinite(rows: np.ndarray) -> tuple[int, int, int] | None:
