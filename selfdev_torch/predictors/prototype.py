@@ -61,11 +61,11 @@ class Prototype(Predictor):
         self.inputs = torch.zeros(agents, self.capacity, in_dim, device=self.device)
         self.targets = torch.full((agents, self.capacity, out_dim), 0.5, device=self.device)
         self.replace = checks.choice("replace", replace, ("nearest", "oldest"))
-        # the memory as search keys, feature-major: [x, 1, |x|²] of each slot, |x|² = inf while
-        # empty, for squared distances by one batched matmul (_nearest); slots padded to BLOCK
-        self.keys = torch.zeros(agents, in_dim + 2, _padded(self.capacity), device=self.device)
-        self.keys[:, in_dim] = 1.0
-        self.keys[:, in_dim + 1] = torch.inf
+        # the memory as search keys: [x, 1, |x|²] of each slot (|x|² = inf while empty), for
+        # the squared distances by one batched matmul (_nearest), laid out as torch.cdist's
+        self.keys = torch.zeros(agents, self.capacity, in_dim + 2, device=self.device)
+        self.keys[..., in_dim] = 1.0
+        self.keys[..., in_dim + 1] = torch.inf
         self.count = 0  # prototypes stored: the same for every agent (one insertion per step)
         self.inserted = 0  # insertions so far; with replace=oldest, the next slot is inserted % capacity
         self.steps = 0
@@ -73,16 +73,17 @@ class Prototype(Predictor):
     def _nearest(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Distances and indices of the k nearest prototypes; ``x (A, N, D)`` → ``(A, N, k)``.
 
-        Squared distances ``|x|² − 2x·y + |y|²`` by one matmul with the stored keys (as
-        ``torch.cdist`` computes them beyond 25 points, without building ``[y, 1, |y|²]`` again
-        at each search), over the filled slots rounded up to ``BLOCK`` (empty ones lie at
-        infinity), so a compiled graph sees few shapes as the memory fills; the k nearest are
-        chosen on the squared distances and only theirs are square-rooted.
+        ``torch.cdist`` then ``topk``, bit for bit: beyond 25 points cdist computes
+        ``|x|² − 2x·y + |y|²`` by one matmul, made here with the memory's stored keys
+        ``[y, 1, |y|²]`` rather than building them again at each search.
         """
-        query = torch.cat([x * -2.0, _norm2(x)[..., None], torch.ones_like(x[..., :1])], dim=-1)
-        squared = torch.bmm(query, self.keys[:, :, : _padded(self.count)])  # (A, N, slots)
-        nearest, index = torch.topk(squared, min(self.k, self.count), dim=-1, largest=False)
-        return nearest.clamp_min(0.0).sqrt(), index
+        if x.shape[1] <= CDIST_DIRECT and self.count <= CDIST_DIRECT:  # cdist's own direct sums
+            distance = torch.cdist(x, self.inputs[:, : self.count])
+        else:
+            query = torch.cat([x * -2.0, _norm2(x)[..., None], torch.ones_like(x[..., :1])], dim=-1)
+            squared = torch.matmul(query, self.keys[:, : self.count].mT)
+            distance = squared.clamp_min_(0.0).sqrt_()
+        return torch.topk(distance, min(self.k, self.count), dim=-1, largest=False)
 
     def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         if self.count == 0:
@@ -134,14 +135,14 @@ class Prototype(Predictor):
             slot = self.inserted % self.capacity
             self.count = min(self.count + 1, self.capacity)
             rows = (slice(None), slot)
-            column = (slice(None), slice(None, x.shape[1]), slot)
-            norm = (slice(None), -1, slot)
+            column = (slice(None), slot, slice(None, x.shape[1]))
+            norm = (slice(None), slot, -1)
         else:  # full, so not empty: the nearest prototype exists
             assert nearest is not None
             agent = torch.arange(x.shape[0], device=x.device)
             rows = (agent, nearest)
-            column = (agent, slice(None, x.shape[1]), nearest)
-            norm = (agent, -1, nearest)
+            column = (agent, nearest, slice(None, x.shape[1]))
+            norm = (agent, nearest, -1)
         self.inserted += 1
         self.inputs[rows] = x
         self.targets[rows] = target
@@ -160,18 +161,13 @@ class Prototype(Predictor):
     def load_state_dict(self, state: dict) -> None:
         self.inputs, self.targets = state["inputs"].clone(), state["targets"].clone()
         self.count, self.inserted, self.steps = state["count"], state["inserted"], state["steps"]
-        self.keys[:, : self.in_dim, : self.capacity] = self.inputs.transpose(1, 2)
-        self.keys[:, -1] = torch.inf
+        self.keys[..., : self.in_dim] = self.inputs
+        self.keys[..., -1] = torch.inf
         for slot in range(self.count):  # as stored: one (A, D) row at a time, so bit for bit
-            self.keys[:, -1, slot] = _norm2(self.inputs[:, slot].contiguous())
+            self.keys[:, slot, -1] = _norm2(self.inputs[:, slot].contiguous())
 
 
-BLOCK = 16  # slots per block of the neighbour search
-
-
-def _padded(count: int) -> int:
-    """``count`` rounded up to a whole number of blocks."""
-    return -(-count // BLOCK) * BLOCK
+CDIST_DIRECT = 25  # torch.cdist sums the squared differences up to 25 points a side, else a matmul
 
 
 def _rows(memory: Tensor, index: Tensor) -> Tensor:
@@ -182,8 +178,8 @@ def _rows(memory: Tensor, index: Tensor) -> Tensor:
 
 
 def _norm2(x: Tensor) -> Tensor:
-    """``|x|²`` over the last dimension."""
-    return x.square().sum(-1)
+    """``|x|²`` over the last dimension, as ``torch.cdist`` computes it."""
+    return x.pow(2).sum(-1)
 
 
 def _local_linear(offsets: Tensor, targets: Tensor, weight: Tensor, ridge: float) -> Tensor:
