@@ -301,3 +301,27 @@ def test_lookahead_draws_what_the_stream_draws():
         shape = ((7,), (), (3,), (9,))[t % 4]  # (9,): more than it holds, drawn directly
         assert torch.equal(lookahead.uniform(shape, -1.0, 2.0), plain.uniform(shape, -1.0, 2.0)), t
         assert ahead.state_dict() == plain.state_dict()
+
+
+@pytest.mark.parametrize("queries", [1, 20, 49])
+def test_the_search_is_cdist_then_topk_bit_for_bit(queries):
+    """Prototype._nearest (its stored keys) gives torch.cdist + topk exactly, on both sides of
+    cdist's 25 points, as the memory fills and replaces, and after a state-dict round trip."""
+    from selfdev_torch.predictors import Prototype
+    from selfdev_torch.rng import AgentRNG
+
+    generator = torch.Generator().manual_seed(queries)
+    memory = Prototype(3, 6, 2, AgentRNG.for_population(0, 3), torch.device("cpu"), capacity=40)
+    for step in range(60):
+        memory.learn(torch.rand(3, 6, generator=generator), torch.rand(3, 2, generator=generator), None)
+        if step in (2, 24, 25, 39, 59):
+            if step == 59:
+                copy = Prototype(3, 6, 2, AgentRNG.for_population(0, 3), torch.device("cpu"), capacity=40)
+                copy.load_state_dict(memory.state_dict())
+                memory = copy
+            x = torch.rand(3, queries, 6, generator=generator)
+            found = memory._nearest(x)
+            expected = torch.cdist(x, memory.inputs[:, : memory.count]).topk(
+                min(3, memory.count), dim=-1, largest=False
+            )
+            assert torch.equal(found[0], expected.values) and torch.equal(found[1], expected.indices), step
