@@ -209,6 +209,32 @@ def test_the_thread_tuner_keeps_the_faster_count_and_times_again():
         torch.set_num_threads(threads)
 
 
+def test_the_thread_tuner_times_again_when_the_steps_grow_slower():
+    """A memory filling up: the trial at the start (one thread won) is made again once the
+    steps are twice as slow, not only after ``every`` steps."""
+    from selfdev_torch.fast.threads import ThreadTuner
+
+    threads = torch.get_num_threads()
+    work, now = [1.0], [0.0]
+    cost = {1: 1.0, 2: 1.5}  # small steps: two threads slower
+
+    def step():
+        now[0] += work[0] * cost[torch.get_num_threads()]
+        return torch.get_num_threads()
+
+    tuner = ThreadTuner(2, every=100, trial=3, clock=lambda: now[0], full=lambda: False)
+    try:
+        assert [tuner.step(step) for _ in range(4 + 10)] == [1, 1, 1, 2] + [1] * 10
+        work[0], cost[2] = 2.5, 0.6  # the steps grew: two threads now faster
+        chosen = [tuner.step(step) for _ in range(3 + 6)]
+        assert chosen == [1, 1, 1] + [1, 1, 1, 2, 2, 2]  # 3 slow steps, then the trial: 2 won
+        assert [tuner.step(step) for _ in range(5)] == [2] * 5
+        work[0] = 2.6  # slower by less than GROWTH: no trial
+        assert [tuner.step(step) for _ in range(5)] == [2] * 5
+    finally:
+        torch.set_num_threads(threads)
+
+
 @pytest.mark.slow
 def test_the_trajectory_does_not_depend_on_the_thread_count(make_cfg):
     """The tuner's premise: each op of the step splits rows over threads, never a sum."""
@@ -260,3 +286,42 @@ def test_benchmark_judges_each_goal_by_rate_and_ratio():
     assert module.verdict("default", 256, 2, 29_999, 1).endswith(": missed")
     assert module.verdict("default", 256, 2, 30_000, 1).endswith(": met")
     assert module.verdict("default", 64, 2, 1e9, 1) == ""  # no goal set there
+
+
+def test_lookahead_draws_what_the_stream_draws():
+    """The fast step's selection draws, made 64 steps at a time, are the stream's own numbers,
+    of every size up to its count, across the ends of its blocks, and the counter follows."""
+    from selfdev_torch.fast.prototype import Lookahead
+    from selfdev_torch.rng import AgentRNG
+
+    plain, ahead = AgentRNG.for_population(3, 5), AgentRNG.for_population(3, 5)
+    lookahead = Lookahead(ahead, 7)
+    assert lookahead.draws == 64
+    for t in range(150):
+        shape = ((7,), (), (3,), (9,))[t % 4]  # (9,): more than it holds, drawn directly
+        assert torch.equal(lookahead.uniform(shape, -1.0, 2.0), plain.uniform(shape, -1.0, 2.0)), t
+        assert ahead.state_dict() == plain.state_dict()
+
+
+@pytest.mark.parametrize("queries", [1, 20, 49])
+def test_the_search_is_cdist_then_topk_bit_for_bit(queries):
+    """Prototype._nearest (its stored keys) gives torch.cdist + topk exactly, on both sides of
+    cdist's 25 points, as the memory fills and replaces, and after a state-dict round trip."""
+    from selfdev_torch.predictors import Prototype
+    from selfdev_torch.rng import AgentRNG
+
+    generator = torch.Generator().manual_seed(queries)
+    memory = Prototype(3, 6, 2, AgentRNG.for_population(0, 3), torch.device("cpu"), capacity=40)
+    for step in range(60):
+        memory.learn(torch.rand(3, 6, generator=generator), torch.rand(3, 2, generator=generator), None)
+        if step in (2, 24, 25, 39, 59):
+            if step == 59:
+                copy = Prototype(3, 6, 2, AgentRNG.for_population(0, 3), torch.device("cpu"), capacity=40)
+                copy.load_state_dict(memory.state_dict())
+                memory = copy
+            x = torch.rand(3, queries, 6, generator=generator)
+            found = memory._nearest(x)
+            expected = torch.cdist(x, memory.inputs[:, : memory.count]).topk(
+                min(3, memory.count), dim=-1, largest=False
+            )
+            assert torch.equal(found[0], expected.values) and torch.equal(found[1], expected.indices), step

@@ -61,13 +61,28 @@ class Prototype(Predictor):
         self.inputs = torch.zeros(agents, self.capacity, in_dim, device=self.device)
         self.targets = torch.full((agents, self.capacity, out_dim), 0.5, device=self.device)
         self.replace = checks.choice("replace", replace, ("nearest", "oldest"))
+        # the memory as search keys: [x, 1, |x|²] of each slot (|x|² = inf while empty), for
+        # the squared distances by one batched matmul (_nearest), laid out as torch.cdist's
+        self.keys = torch.zeros(agents, self.capacity, in_dim + 2, device=self.device)
+        self.keys[..., in_dim] = 1.0
+        self.keys[..., in_dim + 1] = torch.inf
         self.count = 0  # prototypes stored: the same for every agent (one insertion per step)
         self.inserted = 0  # insertions so far; with replace=oldest, the next slot is inserted % capacity
         self.steps = 0
 
     def _nearest(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        """Distances and indices of the k nearest prototypes; ``x (A, N, D)`` → ``(A, N, k)``."""
-        distance = torch.cdist(x, self.inputs[:, : self.count])  # (A, N, count)
+        """Distances and indices of the k nearest prototypes; ``x (A, N, D)`` → ``(A, N, k)``.
+
+        ``torch.cdist`` then ``topk``, bit for bit: beyond 25 points cdist computes
+        ``|x|² − 2x·y + |y|²`` by one matmul, made here with the memory's stored keys
+        ``[y, 1, |y|²]`` rather than building them again at each search.
+        """
+        if x.shape[1] <= CDIST_DIRECT and self.count <= CDIST_DIRECT:  # cdist's own direct sums
+            distance = torch.cdist(x, self.inputs[:, : self.count])
+        else:
+            query = torch.cat([x * -2.0, _norm2(x)[..., None], torch.ones_like(x[..., :1])], dim=-1)
+            squared = torch.matmul(query, self.keys[:, : self.count].mT)
+            distance = squared.clamp_min_(0.0).sqrt_()
         return torch.topk(distance, min(self.k, self.count), dim=-1, largest=False)
 
     def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
@@ -77,13 +92,12 @@ class Prototype(Predictor):
 
     def _combine(self, x: Tensor, distance: Tensor, index: Tensor) -> Tensor:
         """The prediction at ``x (A, N, D_in)`` from its k nearest prototypes ``(A, N, k)``."""
-        weight = 1.0 / (distance + 1e-6)
+        weight = torch.reciprocal(distance + 1e-6)
         weight = weight / weight.sum(-1, keepdim=True)  # (A, N, k)
-        agent = torch.arange(x.shape[0], device=x.device)[:, None, None]
-        neighbours = self.targets[agent, index]  # (A, N, k, D_out)
+        neighbours = _rows(self.targets, index)  # (A, N, k, D_out)
         if self.ridge is None or index.shape[-1] < 2:
             return (weight[..., None] * neighbours).sum(-2)
-        offsets = self.inputs[agent, index] - x[:, :, None, :]  # (A, N, k, D_in)
+        offsets = _rows(self.inputs, index) - x[:, :, None, :]  # (A, N, k, D_in)
         return _local_linear(offsets, neighbours, weight, self.ridge)
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
@@ -97,7 +111,6 @@ class Prototype(Predictor):
 
     def learn_from(self, x: Tensor, target: Tensor, found: tuple[Tensor, Tensor] | None) -> Tensor:
         """:meth:`learn` given :meth:`search`'s result on this memory; returns the error before it."""
-        agent = torch.arange(x.shape[0], device=x.device)
         nearest = None  # the nearest prototype of each agent; one search serves both uses
         if found is None:
             prediction = torch.full_like(target, 0.5)
@@ -107,19 +120,34 @@ class Prototype(Predictor):
             nearest = index[:, 0, 0]
         error = mean_abs_error(prediction, target)
         if self.steps % self.every == 0:
-            if self.count < self.capacity or self.replace == "oldest":
-                slot = torch.full_like(agent, self.inserted % self.capacity)
-                self.count = min(self.count + 1, self.capacity)
-            else:  # full, so not empty: the nearest prototype exists
-                assert nearest is not None
-                slot = nearest
-            self.inserted += 1
-            self.inputs[agent, slot] = x
-            self.targets[agent, slot] = target
+            self._insert(x, target, nearest)
         elif nearest is not None:
+            agent = torch.arange(x.shape[0], device=x.device)
             self.targets[agent, nearest] += self.rate * (target - self.targets[agent, nearest])
         self.steps += 1
         return error
+
+    def _insert(self, x: Tensor, target: Tensor, nearest: Tensor | None) -> None:
+        """Stores the pair ``x (A, D_in)``, ``target (A, D_out)``: in the next slot (the same
+        for every agent) while there is room or with ``replace=oldest``, else over each agent's
+        nearest prototype."""
+        if self.count < self.capacity or self.replace == "oldest":
+            slot = self.inserted % self.capacity
+            self.count = min(self.count + 1, self.capacity)
+            rows = (slice(None), slot)
+            column = (slice(None), slot, slice(None, x.shape[1]))
+            norm = (slice(None), slot, -1)
+        else:  # full, so not empty: the nearest prototype exists
+            assert nearest is not None
+            agent = torch.arange(x.shape[0], device=x.device)
+            rows = (agent, nearest)
+            column = (agent, nearest, slice(None, x.shape[1]))
+            norm = (agent, nearest, -1)
+        self.inserted += 1
+        self.inputs[rows] = x
+        self.targets[rows] = target
+        self.keys[column] = x
+        self.keys[norm] = _norm2(x)
 
     def state_dict(self) -> dict:
         return {
@@ -133,6 +161,25 @@ class Prototype(Predictor):
     def load_state_dict(self, state: dict) -> None:
         self.inputs, self.targets = state["inputs"].clone(), state["targets"].clone()
         self.count, self.inserted, self.steps = state["count"], state["inserted"], state["steps"]
+        self.keys[..., : self.in_dim] = self.inputs
+        self.keys[..., -1] = torch.inf
+        for slot in range(self.count):  # as stored: one (A, D) row at a time, so bit for bit
+            self.keys[:, slot, -1] = _norm2(self.inputs[:, slot].contiguous())
+
+
+CDIST_DIRECT = 25  # torch.cdist sums the squared differences up to 25 points a side, else a matmul
+
+
+def _rows(memory: Tensor, index: Tensor) -> Tensor:
+    """``memory[a, index[a, n, j]]`` of ``memory (A, C, D)``: ``(A, N, k, D)``, by one gather."""
+    agents, n, k = index.shape
+    flat = index.reshape(agents, n * k, 1).expand(-1, -1, memory.shape[-1])
+    return memory.gather(1, flat).view(agents, n, k, -1)
+
+
+def _norm2(x: Tensor) -> Tensor:
+    """``|x|²`` over the last dimension, as ``torch.cdist`` computes it."""
+    return x.pow(2).sum(-1)
 
 
 def _local_linear(offsets: Tensor, targets: Tensor, weight: Tensor, ridge: float) -> Tensor:
