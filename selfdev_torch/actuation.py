@@ -14,7 +14,7 @@ import torch
 from selfdev_torch import checks
 from selfdev_torch.predictors.base import Devices, Predictor
 from selfdev_torch.reward import Reward
-from selfdev_torch.rng import AgentRNG
+from selfdev_torch.rng import AgentRNG, Uniform
 from selfdev_torch.types import ConfigError, State, Tensor
 
 
@@ -171,7 +171,7 @@ class Actuation:
             x = torch.cat([m_hat, s_hat], dim=-1)
         return total
 
-    def select(self, returns: Tensor, rng: AgentRNG, copies: Tensor | None = None) -> Tensor:
+    def select(self, returns: Tensor, rng: Uniform, copies: Tensor | None = None) -> Tensor:
         """Selection: argmax over candidates, ties broken at random; ``(A, N)`` → ``(A,)``.
 
         ``copies (A, N)`` marks candidates that repeat an earlier one (after clipping): they

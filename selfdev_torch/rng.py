@@ -11,10 +11,18 @@ from __future__ import annotations
 
 import math
 import zlib
+from typing import Protocol
 
 import torch
 
 from selfdev_torch.types import Tensor
+
+
+class Uniform(Protocol):
+    """A source of :meth:`AgentRNG.uniform` draws (an :class:`AgentRNG`, or one drawing ahead)."""
+
+    def uniform(self, shape: tuple[int, ...], low: float = 0.0, high: float = 1.0) -> Tensor: ...
+
 
 _MASK32 = 0xFFFFFFFF
 

@@ -30,7 +30,15 @@ import torch
 
 from selfdev_torch.actuation import clip_to_reach
 from selfdev_torch.predictors.base import Devices, detach_state, mean_abs_error, per_candidate, squeeze_state
-from selfdev_torch.predictors.neural import MLP, SQRT_12, NeuralPredictor, RunningMoments, _from_parts, linear
+from selfdev_torch.predictors.neural import (
+    MLP,
+    SQRT_12,
+    NeuralPredictor,
+    RunningMoments,
+    _from_parts,
+    clip_scale,
+    linear,
+)
 from selfdev_torch.predictors.recurrent import GRU, LSTM, Elman
 from selfdev_torch.run import Simulation
 from selfdev_torch.types import State, Tensor
@@ -166,8 +174,7 @@ def clipped(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Grads
     (:meth:`NeuralPredictor._clip`'s ops, in the same order)."""
     grads = gradients(p, cache, target)
     if p.clip > 0.0:
-        squares = sum(g.flatten(1).square().sum(1) for g in grads)
-        scale = (p.clip / (squares.sqrt() + 1e-12)).clamp_max(1.0)
+        scale = clip_scale(grads, p.clip)
         for g in grads:
             g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
     return grads

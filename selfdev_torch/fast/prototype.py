@@ -35,6 +35,7 @@ class FastSimulation(Simulation):
     """:class:`Simulation` whose step is the fused prototype step (same rows, same state)."""
 
     step_kind = "fast"
+    lookahead: Lookahead | None = None  # the selection's draws, made on the first step
 
     def step(self) -> dict[str, Tensor]:
         command, expected, error_m = self._act()
@@ -66,7 +67,7 @@ class FastSimulation(Simulation):
 
     def _lottery(self, rng: AgentRNG, count: int) -> Lookahead:
         """The selection's stream, its draws made many steps at a time."""
-        if getattr(self, "lookahead", None) is None or self.lookahead.rng is not rng:
+        if self.lookahead is None or self.lookahead.rng is not rng:
             self.lookahead = Lookahead(rng, count)
         return self.lookahead
 
@@ -109,7 +110,8 @@ class Lookahead:
     def __init__(self, rng: AgentRNG, count: int) -> None:
         self.rng, self.count = rng, count
         self.draws = max(1, min(64, self.ELEMENTS // (rng.agents * count)))
-        self.start, self.block = 0, None
+        self.start = 0
+        self.block: Tensor | None = None
 
     def uniform(self, shape: tuple[int, ...], low: float = 0.0, high: float = 1.0) -> Tensor:
         size = math.prod(shape)

@@ -159,7 +159,7 @@ class NeuralPredictor(Predictor):
         self.memory = torch.zeros(0)  # the replay ring (A, replay, features), made on the first learn
 
     def _default_optimizer(self) -> OptimizerFactory:
-        options = {"lr": self.lr, "betas": self.betas, "eps": self.eps}
+        options: dict[str, Any] = {"lr": self.lr, "betas": self.betas, "eps": self.eps}
         if self.weight_decay == 0.0:
             return partial(torch.optim.Adam, **options)
         return partial(torch.optim.AdamW, weight_decay=self.weight_decay, **options)
@@ -230,11 +230,10 @@ class NeuralPredictor(Predictor):
 
     def _clip(self) -> None:
         """Scales each agent's gradient down to norm ``clip`` where it is longer."""
-        params = [p for p in self.params.values() if p.grad is not None]
-        squares = sum(p.grad.flatten(1).square().sum(1) for p in params)
-        scale = (self.clip / (squares.sqrt() + 1e-12)).clamp_max(1.0)
-        for p in params:  # not in place: autograd hands an Elman's two biases one shared tensor
-            p.grad = p.grad * scale.view(-1, *([1] * (p.grad.dim() - 1)))
+        grads = {name: p.grad for name, p in self.params.items() if p.grad is not None}
+        scale = clip_scale(list(grads.values()), self.clip)
+        for name, grad in grads.items():  # not in place: autograd gives an Elman's two biases one tensor
+            self.params[name].grad = grad * scale.view(-1, *([1] * (grad.dim() - 1)))
 
     def _remember(self, x: Tensor, target: Tensor, state: State) -> None:
         """Writes the pair and the state it was seen in into the replay ring ``(A, replay, F)``."""
@@ -358,6 +357,14 @@ class MLP(NeuralPredictor):
         for i in range(self.layers):
             x = torch.tanh(linear(x, p[f"weight_{i}"], p[f"bias_{i}"]))
         return linear(x, p["weight_out"], p["bias_out"]), None
+
+
+def clip_scale(grads: list[Tensor], clip: float) -> Tensor:
+    """``min(1, clip / |g|)`` of each agent's gradient ``g`` over ``grads`` (each ``(A, ...)``)."""
+    squares = grads[0].flatten(1).square().sum(1)
+    for grad in grads[1:]:
+        squares = squares + grad.flatten(1).square().sum(1)
+    return (clip / (squares.sqrt() + 1e-12)).clamp_max(1.0)
 
 
 def _betas(value: Any) -> tuple[float, float]:

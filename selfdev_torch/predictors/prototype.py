@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 
 from selfdev_torch import checks
@@ -134,9 +136,9 @@ class Prototype(Predictor):
         if self.count < self.capacity or self.replace == "oldest":
             slot = self.inserted % self.capacity
             self.count = min(self.count + 1, self.capacity)
-            rows = (slice(None), slot)
-            column = (slice(None), slot, slice(None, x.shape[1]))
-            norm = (slice(None), slot, -1)
+            rows: tuple[Any, ...] = (slice(None), slot)
+            column: tuple[Any, ...] = (slice(None), slot, slice(None, x.shape[1]))
+            norm: tuple[Any, ...] = (slice(None), slot, -1)
         else:  # full, so not empty: the nearest prototype exists
             assert nearest is not None
             agent = torch.arange(x.shape[0], device=x.device)
