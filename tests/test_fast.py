@@ -209,6 +209,24 @@ def test_the_thread_tuner_keeps_the_faster_count_and_times_again():
         torch.set_num_threads(threads)
 
 
+def test_the_thread_tuner_keeps_one_thread_for_short_steps_without_timing_more():
+    from selfdev_torch.fast.threads import ThreadTuner
+
+    threads = torch.get_num_threads()
+    now = [0.0]
+
+    def step():
+        now[0] += 0.001  # 1 ms steps, under MIN_PARALLEL_S
+        return torch.get_num_threads()
+
+    tuner = ThreadTuner(2, every=4, trial=3, clock=lambda: now[0], full=lambda: False)
+    try:
+        assert [tuner.step(step) for _ in range(20)] == [1] * 20
+        assert tuner.reference == pytest.approx(0.001)  # a slower step later times again
+    finally:
+        torch.set_num_threads(threads)
+
+
 def test_the_thread_tuner_times_again_when_the_steps_grow_slower():
     """A memory filling up: the trial at the start (one thread won) is made again once the
     steps are twice as slow, not only after ``every`` steps."""

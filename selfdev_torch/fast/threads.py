@@ -7,7 +7,8 @@ the busy 2-core development machine, one agent's step of the default loop took 3
 instead of 1 ms, and 256 agents' steps ran 3x slower. So:
 
 - while the machine is full (1-minute load average at least its cores), one thread, untimed;
-- otherwise a trial: a few steps with one thread, then with ``threads``, stopped at its first
+- otherwise a trial: a few steps with one thread (if they are shorter than ``MIN_PARALLEL_S``,
+  one thread is kept at once), then with ``threads``, stopped at its first
   step if that one is already slower than the one-thread steps; the faster count is kept;
 - the trial comes again after ``every`` steps, twice as long after each trial one thread won,
   and at once when the steps since have grown ``GROWTH`` times slower than the trial's: a
@@ -31,6 +32,11 @@ import torch
 
 T = TypeVar("T")
 GROWTH = 2.0  # a step this many times slower than at the last trial calls a new one
+# A one-thread step shorter than this is not timed with more threads: it is some hundreds of
+# small ops, and each op's parallel region costs more to open than its split saves (one
+# agent's default step, ~1 ms on the quiet machine, took 30-60 ms with 2 threads on the busy
+# one, so the single two-thread step of each trial cost a 300-step run about a tenth).
+MIN_PARALLEL_S = 0.002
 
 
 def machine_is_full() -> bool:
@@ -50,6 +56,8 @@ class ThreadTuner:
             ``32 * every``.
         trial: steps timed with each count (their median counts, so one slow step does not).
         clock: seconds; full: whether the machine is full now; both for tests.
+        min_parallel: one-thread steps (their median) shorter than this many seconds keep one
+            thread without a timed step with more.
     """
 
     def __init__(
@@ -59,8 +67,9 @@ class ThreadTuner:
         trial: int = 3,
         clock: Callable[[], float] = time.perf_counter,
         full: Callable[[], bool] = machine_is_full,
+        min_parallel: float = MIN_PARALLEL_S,
     ) -> None:
-        self.threads, self.every, self.trial = threads, every, trial
+        self.threads, self.every, self.trial, self.min_parallel = threads, every, trial, min_parallel
         self.clock, self.full = clock, full
         self.wait, self.interval = 0, every  # steps until the next trial; the next wait
         self.single: list[float] = []  # the trial's one-thread step times
@@ -84,6 +93,10 @@ class ThreadTuner:
             self._keep(1)
             return step()
         timing = self.single if len(self.single) < self.trial else self.multi
+        if timing is self.multi and median(self.single) < self.min_parallel:
+            self.reference = median(self.single)  # too short a step to split: one thread
+            self._keep(1)
+            return step()
         torch.set_num_threads(1 if timing is self.single else self.threads)
         began = self.clock()
         result = step()
