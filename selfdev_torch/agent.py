@@ -87,12 +87,7 @@ class Agent:
         if self.sm_previous is not None:
             _, advanced = self.predictors.m.predict(self.sm_previous[:, None], states.m)
             states = states._replace(m=squeeze_state(advanced))
-        bounds = self.normalisation.reach(self.s) if self.actuation.reachable else None
-        back = self._undo()
-        undo = () if back is None else (back,)  # an actuation without warm-up moves never gets it
-        command, expected = self.actuation.act(
-            self.s, self.motiv, self.predictors, states, self.rng, bounds, *undo
-        )
+        command, expected = self.choose(states)
         if self.sm_previous is None:
             error_m = torch.ones(self.agents, device=self.device)
         else:
@@ -100,6 +95,14 @@ class Agent:
             self.states = self.states._replace(m=state_m)
         self.sm = torch.cat([command, self.s], dim=-1)
         return self.normalisation.motor_units(command), expected, error_m
+
+    def choose(self, states: Devices) -> tuple[Tensor, Tensor]:
+        """The actuation's normalised ``M(t) (A, 2)`` and its ``R (A,)``, the rollouts starting
+        from ``states``; on the steps the actuation mirrors, the move undoing the last one."""
+        bounds = self.normalisation.reach(self.s) if self.actuation.reachable else None
+        back = self._undo()
+        undo = () if back is None else (back,)  # an actuation without warm-up moves never gets it
+        return self.actuation.act(self.s, self.motiv, self.predictors, states, self.rng, bounds, *undo)
 
     def _undo(self) -> Tensor | None:
         """``−M(t−1)``, normalised, on the steps the actuation mirrors (``Actuation.mirrors``:

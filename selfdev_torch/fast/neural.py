@@ -28,8 +28,7 @@ from typing import Any
 
 import torch
 
-from selfdev_torch.actuation import clip_to_reach
-from selfdev_torch.predictors.base import Devices, detach_state, mean_abs_error, per_candidate, squeeze_state
+from selfdev_torch.predictors.base import detach_state, mean_abs_error, per_candidate, squeeze_state
 from selfdev_torch.predictors.neural import (
     MLP,
     SQRT_12,
@@ -64,32 +63,15 @@ class FastNeuralSimulation(Simulation):
 
     def _act(self) -> tuple[Tensor, Tensor, tuple | None]:
         """:meth:`Agent.act` without Πm's learn, which is returned as a pair to learn later."""
-        a, actuation = self.agent, self.agent.actuation
+        a = self.agent
         states = a.states
         if a.sm_previous is not None:
             _, advanced = a.predictors.m.predict(a.sm_previous[:, None], states.m)
             states = states._replace(m=_squeeze(advanced))
-        back = a._undo()  # a mirrored warm-up move (actuation.warmup_moves), as Actuation.act
-        if back is not None:
-            command = back
-            expected = actuation.anticipate(back[:, None], a.s, a.motiv, a.predictors, states)[:, 0]
-        else:
-            command, expected = self._choose(states)
+        command, expected = a.choose(states)
         pending = None if a.sm_previous is None else (a.sm_previous, command, a.states.m)
         a.sm = torch.cat([command, a.s], dim=-1)
         return a.normalisation.motor_units(command), expected, pending
-
-    def _choose(self, states: Devices) -> tuple[Tensor, Tensor]:
-        """Generation, anticipation and selection: :meth:`Actuation.act`'s choice."""
-        a, actuation = self.agent, self.agent.actuation
-        commands = actuation.generator.generate(a.agents, a.rng)
-        copies = None
-        if actuation.reachable:
-            commands, copies = clip_to_reach(commands, *a.normalisation.reach(a.s))
-        returns = actuation.anticipate(commands, a.s, a.motiv, a.predictors, states)
-        choice = actuation.select(returns, a.rng, copies)
-        agent = torch.arange(a.agents, device=a.device)
-        return commands[agent, choice], returns[agent, choice]
 
     def _observe(self, sensory: Tensor, pending_m: tuple | None) -> Observed:
         """:meth:`Agent.observe` and Πm's pending learn, the three trained together (:func:`learn`)."""
