@@ -6,6 +6,7 @@ converts the chosen command back to the environment's units.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -337,9 +338,13 @@ def clip_to_reach(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, 
     same move, the one that stops at it)."""
     clipped = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
     same = (clipped[:, :, None, :] == clipped[:, None, :, :]).all(-1)  # (A, N, N)
-    n = clipped.shape[1]
-    earlier = torch.ones(n, n, dtype=torch.bool, device=clipped.device).tril(-1)
-    return clipped, (same & earlier).any(-1)
+    return clipped, (same & earlier_mask(clipped.shape[1], clipped.device)).any(-1)
+
+
+@functools.cache
+def earlier_mask(n: int, device: torch.device) -> Tensor:
+    """``(n, n)`` True where column ``j`` comes before row ``i`` (made once per size: read only)."""
+    return torch.ones(n, n, dtype=torch.bool, device=device).tril(-1)
 
 
 def _predict(predictor: Predictor, x: Tensor, state: State) -> tuple[Tensor, State]:

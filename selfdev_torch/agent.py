@@ -170,26 +170,30 @@ class Normalisation:
     def __init__(self, motor_ranges: Tensor, sensory_ranges: Tensor, device: torch.device) -> None:
         ranges = torch.cat([motor_ranges, sensory_ranges]).to(device)  # (6, 2)
         self.low, self.span = ranges[:, 0], ranges[:, 1] - ranges[:, 0]
+        # their parts, sliced once: a step calls these a few times, a slice is an op each time
+        self._low_m, self._span_m = self.low[:DIM_M], self.span[:DIM_M]
+        self._low_s, self._span_s = self.low[DIM_M:], self.span[DIM_M:]
+        self._span_h = self.span[DIM_M + 2 :]
 
     def motor(self, m: Tensor) -> Tensor:
         """``M (..., 2)`` in the environment's units → normalised."""
-        return (m - self.low[:DIM_M]) / self.span[:DIM_M]
+        return (m - self._low_m) / self._span_m
 
     def sensory(self, s: Tensor) -> Tensor:
         """``S (..., 4)`` in the environment's units → normalised."""
-        return (s - self.low[DIM_M:]) / self.span[DIM_M:]
+        return (s - self._low_s) / self._span_s
 
     def motor_units(self, m: Tensor) -> Tensor:
         """A normalised ``M (..., 2)`` → the environment's units."""
-        return self.low[:DIM_M] + m * self.span[:DIM_M]
+        return self._low_m + m * self._span_m
 
     def reach(self, s: Tensor) -> tuple[Tensor, Tensor]:
         """The normalised commands ``(A, 2)`` that move the head exactly onto its lower and upper
         limits from the normalised ``S (A, 4)``. ``h`` is normalised by its declared range, the
         head's range, so the limits are ``h = 0`` and ``h = 1``: moves of ``−h`` and ``1 − h``
         of that range."""
-        head, span_h = s[:, 2:], self.span[DIM_M + 2 :]
-        return self.motor(-head * span_h), self.motor((1.0 - head) * span_h)
+        head = s[:, 2:]
+        return self.motor(-head * self._span_h), self.motor((1.0 - head) * self._span_h)
 
 
 OUT_DIMS = Devices(m=DIM_M, s=DIM_S, motiv=DIM_MOTIV)  # Πm predicts M, Πs S, Πmotiv the paper's Motiv

@@ -131,6 +131,22 @@ def check_tensorboard(folder: Path, steps: int) -> None:
     assert b"steps: " in config.tensor_proto.string_val[0]
 
 
+def test_event_checksums_are_tensorboards():
+    """The numpy CRC-32C of the event records (outputs.masked_crc32c) is TensorBoard's own, at
+    every length: the short ones it leaves to Python, the tables' and the longer ones."""
+    from tensorboard.compat.tensorflow_stub.pywrap_tensorflow import masked_crc32c as python_crc
+
+    from selfdev_torch.outputs import CRC_BYTES, masked_crc32c
+
+    generator = np.random.default_rng(0)
+    lengths = [0, 1, 8, 63, 64, 65, 425, CRC_BYTES - 1, CRC_BYTES, CRC_BYTES + 1, 3000]
+    for n in lengths:
+        for data in (generator.integers(0, 256, n, dtype=np.uint8).tobytes(), b"\xff" * n, bytes(n)):
+            assert masked_crc32c(data) == python_crc(data), n
+    one, other = b"123456789" * 8, b"123456789" * 7 + b"x"
+    assert masked_crc32c(one) == python_crc(one) != masked_crc32c(other)  # it reads the bytes
+
+
 @pytest.mark.parametrize("preset", options("experiment"))
 def test_experiment_runs_and_writes_outputs(preset, tmp_path, make_cfg):
     agents, steps = 2, 20

@@ -84,7 +84,11 @@ class SinusoidalLight(Environment):
 
     def perceive(self) -> Tensor:
         """``S = (i_dpan, i_dtilt, h_pan, h_tilt)``: the light relative to the head, eqs 19–20."""
-        return torch.cat([self.light() - self._head, self._head], dim=-1)
+        return self._relative(self.light())
+
+    def _relative(self, light: Tensor) -> Tensor:
+        """``S`` of the light ``(A, 2)`` at the head's position (eqs 19–20)."""
+        return torch.cat([light - self._head, self._head], dim=-1)
 
     def reset(self, agents: int, rng: AgentRNG, device: torch.device) -> Tensor:
         self.sensory_ranges = self.sensory_ranges.to(device)
@@ -98,18 +102,20 @@ class SinusoidalLight(Environment):
         return self.perceive()
 
     def _limits_to(self, device: torch.device) -> None:
-        """The head limits as tensors on the run's device, made once rather than every step."""
+        """The head and command limits as tensors on the run's device, made once rather than every step."""
+        ranges = self.motor_ranges.to(device)
+        self._command_low, self._command_high = ranges[:, 0], ranges[:, 1]
         self._head_low = torch.tensor([self.pan_limits[0], self.tilt_limits[0]], device=device)
         self._head_high = torch.tensor([self.pan_limits[1], self.tilt_limits[1]], device=device)
 
     def step(self, command: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
         """Move the head (eqs 21–23) and the light (eq 18); returns ``S(t+1)``."""
-        command = torch.minimum(torch.maximum(command, self.motor_ranges[:, 0]), self.motor_ranges[:, 1])
+        command = torch.minimum(torch.maximum(command, self._command_low), self._command_high)
         goal = self._head + command  # g(t+1), eqs 21-22
         self._head = torch.minimum(torch.maximum(goal, self._head_low), self._head_high)  # eq 23
         self._phase = self._phase + self.delta  # eq 18
-        light = self.light()
-        return self.perceive(), {"light_pan": light[:, 0], "light_tilt": light[:, 1]}
+        light = self.light()  # once: S and the truth both read it
+        return self._relative(light), {"light_pan": light[:, 0], "light_tilt": light[:, 1]}
 
     def state_dict(self) -> dict[str, Tensor]:
         return {"phase": self._phase.clone(), "head": self._head.clone()}

@@ -22,7 +22,9 @@ import math
 
 import torch
 
-from selfdev_torch.actuation import GridCandidates, clip_to_reach
+from selfdev_torch.actuation import GridCandidates, clip_to_reach, earlier_mask
+from selfdev_torch.agent import Agent
+from selfdev_torch.envs.base import Environment
 from selfdev_torch.predictors import Prototype
 from selfdev_torch.rng import AgentRNG, to_uniform
 from selfdev_torch.run import Simulation
@@ -37,6 +39,13 @@ class FastSimulation(Simulation):
     step_kind = "fast"
     lookahead: Lookahead | None = None  # the selection's draws, made on the first step
 
+    def __init__(self, agent: Agent, env: Environment) -> None:
+        super().__init__(agent, env)
+        self.agent_index = torch.arange(agent.agents, device=agent.device)
+        generator = agent.actuation.generator
+        # a grid's candidates are the same every step: expanded once, read only
+        self.grid = generator.generate(agent.agents, agent.rng) if type(generator) is GridCandidates else None
+
     def step(self) -> dict[str, Tensor]:
         command, expected, error_m = self._act()
         row = self._row(command, expected, error_m)
@@ -47,7 +56,7 @@ class FastSimulation(Simulation):
     def _act(self) -> tuple[Tensor, Tensor, Tensor]:
         """:meth:`Agent.act` for stateless prototype devices."""
         a, actuation = self.agent, self.agent.actuation
-        commands = actuation.generator.generate(a.agents, a.rng)  # (A, N, 2)
+        commands = self.grid if self.grid is not None else actuation.generator.generate(a.agents, a.rng)
         copies = None
         pairs = a.agents * commands.shape[1] ** 2  # clip_to_reach's comparisons: few ops, but O(N²)
         if actuation.reachable and isinstance(actuation.generator, GridCandidates) and pairs > GRID_PAIRS:
@@ -56,7 +65,7 @@ class FastSimulation(Simulation):
             commands, copies = clip_to_reach(commands, *a.normalisation.reach(a.s))
         returns = self._anticipate(commands)
         choice = actuation.select(returns, self._lottery(a.rng, commands.shape[1]), copies)
-        agent = torch.arange(a.agents, device=a.device)
+        agent = self.agent_index
         command, expected = commands[agent, choice], returns[agent, choice]
         if a.sm_previous is None:
             error_m = torch.ones(a.agents, device=a.device)
@@ -76,7 +85,7 @@ class FastSimulation(Simulation):
         a = self.agent
         pm, ps, pmotiv = a.predictors
         x = torch.cat([commands, a.s[:, None, :].expand(-1, commands.shape[1], -1)], dim=-1)
-        previous = a.motiv[:, None, :].expand(-1, commands.shape[1], -1)
+        previous = a.motiv[:, None, :]  # broadcast over the candidates by the reward
         total = torch.zeros(commands.shape[:2], device=commands.device)
         horizon = a.actuation.horizon
         for step in range(horizon):
@@ -112,6 +121,7 @@ class Lookahead:
         self.draws = max(1, min(64, self.ELEMENTS // (rng.agents * count)))
         self.start = 0
         self.block: Tensor | None = None
+        self.unit = torch.zeros(0)  # the block as uniform numbers in [0, 1)
 
     def uniform(self, shape: tuple[int, ...], low: float = 0.0, high: float = 1.0) -> Tensor:
         size = math.prod(shape)
@@ -120,7 +130,10 @@ class Lookahead:
         counter = self.rng._counter  # bits of draw c, element j, depend on (key, c, j) alone
         if self.block is None or not self.start <= counter < self.start + self.draws:
             self.start, self.block = counter, self.rng.bits_ahead(self.count, self.draws)
+            self.unit = to_uniform(self.block)  # elementwise: each number as drawn alone
         self.rng._counter += 1
+        if (low, high) == (0.0, 1.0):
+            return self.unit[:, counter - self.start, :size].reshape(self.rng.agents, *shape)
         bits = self.block[:, counter - self.start, :size]
         return to_uniform(bits.reshape(self.rng.agents, *shape), low, high)
 
@@ -144,7 +157,7 @@ def _clip_grid(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, Ten
     side = math.isqrt(commands.shape[1])
     grid = clipped.view(-1, side, side, 2)
     pan, tilt = grid[:, :, 0, 0], grid[:, 0, :, 1]  # (A, n) each
-    earlier = torch.ones(side, side, dtype=torch.bool, device=commands.device).tril(-1)
+    earlier = earlier_mask(side, commands.device)
     repeats_pan = ((pan[:, :, None] == pan[:, None, :]) & earlier).any(-1)  # (A, n)
     repeats_tilt = ((tilt[:, :, None] == tilt[:, None, :]) & earlier).any(-1)
     copies = repeats_pan[:, :, None] | repeats_tilt[:, None, :]
