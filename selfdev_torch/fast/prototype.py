@@ -9,22 +9,28 @@ configured alike), so here:
 - Πm's advance is skipped (its state is ``None`` either way);
 - at each rollout step one search of Πmotiv's memory serves Πmotiv and Πs; at the last step
   only Πmotiv's prediction reaches the reward (eq 15), so Πs and Πm do not predict there;
-- one search serves Πs's and Πmotiv's learns (made before either stores the new pair).
+- one search serves Πs's and Πmotiv's learns (made before either stores the new pair);
+- where Πm's memory is configured as Πmotiv's (``SHARED``), that search also serves Πm's
+  learn at the next step: Πm stores ``SM(t−1)`` one step after Πmotiv does, by the same rule,
+  so when it searches ``SM(t−1)`` it holds what Πmotiv held when it searched the same vector,
+  in the same slots (Πm's targets differ, not its inputs).
 
 Everything else calls the agent's own parts (generator, clipping, reward, selection, motivation,
 environment), so the state, checkpoints and outputs are those of the eager run, bit for bit
-(tests/test_fast.py). With ``T = 1`` a step makes three searches instead of seven.
+(tests/test_fast.py). With ``T = 1`` a step makes two searches instead of seven.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 
 from selfdev_torch.actuation import GridCandidates, clip_to_reach, earlier_mask
 from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
+from selfdev_torch.fast.support import SHARED
 from selfdev_torch.predictors import Prototype
 from selfdev_torch.rng import AgentRNG, to_uniform
 from selfdev_torch.run import Simulation
@@ -45,6 +51,17 @@ class FastSimulation(Simulation):
         generator = agent.actuation.generator
         # a grid's candidates are the same every step: expanded once, read only
         self.grid = generator.generate(agent.agents, agent.rng) if type(generator) is GridCandidates else None
+        m, motiv = agent.predictors.m, agent.predictors.motiv
+        self.shared_m = all(getattr(m, field) == getattr(motiv, field) for field in SHARED)
+
+    def reset(self) -> None:
+        super().reset()
+        self.kept = False  # whether found_sm holds the search of SM(t−1) in Πmotiv's memory
+        self.found_sm: tuple[Tensor, Tensor] | None = None
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.kept = False
 
     def step(self) -> dict[str, Tensor]:
         command, expected, error_m = self._act()
@@ -70,7 +87,9 @@ class FastSimulation(Simulation):
         if a.sm_previous is None:
             error_m = torch.ones(a.agents, device=a.device)
         else:
-            error_m = a.predictors.m.learn_from(a.sm_previous, command, a.predictors.m.search(a.sm_previous))
+            pm = a.predictors.m
+            found = self.found_sm if self.shared_m and self.kept else pm.search(a.sm_previous)
+            error_m = pm.learn_from(a.sm_previous, command, found)
         a.sm = torch.cat([command, a.s], dim=-1)
         return a.normalisation.motor_units(command), expected, error_m
 
@@ -102,6 +121,7 @@ class FastSimulation(Simulation):
         a = self.agent
         s_next = a.normalisation.sensory(sensory)
         found = a.predictors.motiv.search(a.sm)  # the memory Πs's holds too, before either learns
+        self.found_sm, self.kept = found, True  # and Πm's at the next step, if it fills alike (module doc)
         error_s = a.predictors.s.learn_from(a.sm, s_next, found)
         motiv = a.motivation.update(a.sm, s_next, error_s)
         error_motiv = a.predictors.motiv.learn_from(a.sm, motiv, found)
