@@ -199,16 +199,19 @@ class Recorder:
 def write_means(writer: Any, keys: Sequence[str], means: np.ndarray, start: int) -> None:
     """The agent means ``(n, K)`` of steps ``start, ...`` as TensorBoard scalars (TB_TAGS), one
     event per step holding every key: what ``add_scalar`` per key and step writes, read alike,
-    at a sixth of its cost (it was a third of a one-agent run)."""
+    at a sixth of its cost (it was a third of a one-agent run). One summary is filled anew for
+    each step (the event copies it): the same bytes as a new one, at a third of the cost."""
     from tensorboard.compat.proto.summary_pb2 import Summary
     from tensorboard.summary.writer import record_writer
 
-    record_writer.masked_crc32c = masked_crc32c  # the same checksums, a tenth of their cost
+    record_writer.masked_crc32c = masked_crc32c  # the same checksums, a sixth of their cost
     tags = [TB_TAGS.get(key, key.replace("_", "/", 1)) for key in keys]  # disagreement_s -> disagreement/s
+    summary = Summary(value=[Summary.Value(tag=tag) for tag in tags])
     events = writer._get_file_writer()
     for j, row in enumerate(means.tolist()):
-        values = [Summary.Value(tag=tag, simple_value=value) for tag, value in zip(tags, row, strict=True)]
-        events.add_summary(Summary(value=values), start + j)
+        for value, number in zip(summary.value, row, strict=True):
+            value.simple_value = number
+        events.add_summary(summary, start + j)
 
 
 CRC_BYTES = 2048  # records up to this long take the tables (one step's event: some 500 bytes)

@@ -20,6 +20,7 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from selfdev_torch import outputs
 from selfdev_torch.run import build, run
 from selfdev_torch.types import TRAJECTORY_KEYS
 
@@ -118,12 +119,16 @@ def check_metrics(path: Path, trajectory: dict[str, np.ndarray], agents: int, st
         assert metrics["final"][key] == pytest.approx(expected, rel=1e-6, abs=1e-9), key
 
 
-def check_tensorboard(folder: Path, steps: int) -> None:
+def check_tensorboard(folder: Path, steps: int, trajectory: dict | None = None) -> None:
+    """Every tag at every step; with ``trajectory``, each scalar is its agents' mean that step."""
     events = EventAccumulator(str(folder), size_guidance={"scalars": 0, "tensors": 0})
     events.Reload()
     tags = events.Tags()
     assert set(TB_TAGS) <= set(tags["scalars"])
     assert [e.step for e in events.Scalars("reward/total")] == list(range(steps))
+    for key in TRAJECTORY_KEYS if trajectory is not None else ():
+        written = [e.value for e in events.Scalars(outputs.TB_TAGS[key])]
+        assert written == pytest.approx(trajectory[key].mean(0).tolist(), rel=1e-6, abs=1e-9), key
     text = [name for name in tags["tensors"] if name.startswith("config")]
     assert text, tags["tensors"]
     config = events.Tensors(text[0])[0]
@@ -155,7 +160,7 @@ def test_experiment_runs_and_writes_outputs(preset, tmp_path, make_cfg):
     trajectory = check_trajectory(tmp_path / "trajectory.npz", agents, steps)
     check_metrics(tmp_path / "metrics.json", trajectory, agents, steps)
     assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
-    check_tensorboard(tmp_path / "tb", steps)
+    check_tensorboard(tmp_path / "tb", steps, trajectory)
 
 
 # --- reproducibility and independence of agents ------------------------------------------
