@@ -343,3 +343,26 @@ def test_the_search_is_cdist_then_topk_bit_for_bit(queries):
                 min(3, memory.count), dim=-1, largest=False
             )
             assert torch.equal(found[0], expected.values) and torch.equal(found[1], expected.indices), step
+
+
+@pytest.mark.parametrize(
+    ("overrides", "searches"), [((), 2), (("predictor@predictors.m=prototype", "predictors.m.k=5"), 3)]
+)
+def test_pis_search_serves_pim_at_the_next_step_where_its_memory_is_alike(
+    make_cfg, monkeypatch, overrides, searches
+):
+    """Two searches a step at T = 1 (the candidates, SM(t)) where Πm's memory is configured as
+    Πmotiv's, three where it is not; the trajectories equal the eager ones (above)."""
+    from selfdev_torch.predictors import Prototype
+
+    cfg = make_cfg(*overrides, agents=2)
+    agent, env, _ = build(cfg)
+    simulation = simulation_for(cfg, agent, env)
+    for _ in range(3):  # every memory holds a prototype
+        simulation.step()
+    calls = []
+    nearest = Prototype._nearest
+    monkeypatch.setattr(Prototype, "_nearest", lambda self, x: calls.append(x.shape) or nearest(self, x))
+    for _ in range(5):
+        simulation.step()
+    assert calls == [(2, 49, 6), *[(2, 1, 6)] * (searches - 1)] * 5
