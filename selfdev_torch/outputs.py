@@ -202,9 +202,8 @@ def write_means(writer: Any, keys: Sequence[str], means: np.ndarray, start: int)
     at a sixth of its cost (it was a third of a one-agent run). One summary is filled anew for
     each step (the event copies it): the same bytes as a new one, at a third of the cost."""
     from tensorboard.compat.proto.summary_pb2 import Summary
-    from tensorboard.summary.writer import record_writer
 
-    record_writer.masked_crc32c = masked_crc32c  # the same checksums, a sixth of their cost
+    fast_checksums()
     tags = [TB_TAGS.get(key, key.replace("_", "/", 1)) for key in keys]  # disagreement_s -> disagreement/s
     summary = Summary(value=[Summary.Value(tag=tag) for tag in tags])
     events = writer._get_file_writer()
@@ -215,6 +214,15 @@ def write_means(writer: Any, keys: Sequence[str], means: np.ndarray, start: int)
 
 
 CRC_BYTES = 2048  # records up to this long take the tables (one step's event: some 500 bytes)
+
+
+def fast_checksums() -> None:
+    """Puts :func:`masked_crc32c` in TensorBoard's record writer, in place of its own (the same
+    checksums, a sixth of their cost); its tables (some 15 ms) are made here, once a process."""
+    from tensorboard.summary.writer import record_writer
+
+    _crc_tables()
+    record_writer.masked_crc32c = masked_crc32c
 
 
 def masked_crc32c(data: bytes) -> int:
