@@ -6,7 +6,6 @@ write or a NaN never loses the steps already done, and memory stays flat however
 
 from __future__ import annotations
 
-import functools
 import json
 import os
 import tempfile
@@ -15,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import google_crc32c
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -213,55 +213,20 @@ def write_means(writer: Any, keys: Sequence[str], means: np.ndarray, start: int)
         events.add_summary(summary, start + j)
 
 
-CRC_BYTES = 2048  # records up to this long take the tables (one step's event: some 500 bytes)
-
-
 def fast_checksums() -> None:
     """Puts :func:`masked_crc32c` in TensorBoard's record writer, in place of its own (the same
-    checksums, a sixth of their cost); its tables (some 15 ms) are made here, once a process."""
+    checksums): without TensorFlow, TensorBoard computes each record's CRC-32C in a Python loop
+    over its bytes, some 60 µs of each step of a one-agent run, a tenth of it."""
     from tensorboard.summary.writer import record_writer
 
-    _crc_tables()
     record_writer.masked_crc32c = masked_crc32c
 
 
 def masked_crc32c(data: bytes) -> int:
-    """TensorBoard's ``masked_crc32c`` (each event file record carries two), by numpy tables.
-
-    TensorBoard without TensorFlow computes the CRC-32C in a Python loop over the bytes: some
-    60 µs of each step of a one-agent run, a tenth of it, on the writer's thread but holding
-    the interpreter. The CRC is linear over GF(2), so the CRC of ``n`` bytes is that of the
-    initial value after ``n`` zero bytes XOR, for each byte ``b_i``, its table entry carried
-    through the ``n − 1 − i`` bytes after it: one lookup per byte and one XOR reduction.
-    """
-    n = len(data)
-    if not 64 <= n <= CRC_BYTES:  # short ones (each record's 8-byte header) are faster in Python
-        from tensorboard.compat.tensorflow_stub.pywrap_tensorflow import masked_crc32c as python_crc
-
-        return python_crc(data)
-    carried, start, rows = _crc_tables()
-    lookup = carried[rows[CRC_BYTES - n :], np.frombuffer(data, np.uint8)]
-    crc = int(start[n] ^ np.bitwise_xor.reduce(lookup)) ^ 0xFFFFFFFF
+    """TensorBoard's ``masked_crc32c`` (each event file record carries two), by google-crc32c's C code."""
+    crc = google_crc32c.value(data)
     rotated = (crc >> 15 | crc << 17) & 0xFFFFFFFF  # the mask TensorFlow's records apply
     return (rotated + 0xA282EAD8) & 0xFFFFFFFF
-
-
-@functools.cache
-def _crc_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``carried[CRC_BYTES − 1 − j, b]``: byte ``b``'s CRC-32C table entry after ``j`` zero
-    bytes; ``start[n]``: the initial value ``0xFFFFFFFF`` after ``n`` zero bytes; the row numbers."""
-    from tensorboard.compat.tensorflow_stub.pywrap_tensorflow import CRC_TABLE
-
-    table = np.array(CRC_TABLE, dtype=np.uint32)
-    carried = np.empty((CRC_BYTES, 256), dtype=np.uint32)
-    start = np.empty(CRC_BYTES + 1, dtype=np.uint32)
-    carried[-1], start[0] = table, 0xFFFFFFFF
-    for j in range(1, CRC_BYTES + 1):  # a zero byte: crc -> table[crc & 0xFF] ^ (crc >> 8)
-        if j < CRC_BYTES:
-            row = carried[-j]
-            carried[-1 - j] = table[row & 0xFF] ^ (row >> 8)
-        start[j] = table[start[j - 1] & 0xFF] ^ (start[j - 1] >> 8)
-    return carried, start, np.arange(CRC_BYTES)
 
 
 def _first_nonfinite(rows: np.ndarray) -> tuple[int, int, int] | None:

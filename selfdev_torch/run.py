@@ -215,7 +215,7 @@ class Runner:
             self._check_rows()
         folder.mkdir(parents=True, exist_ok=True)
         self.writer = SummaryWriter(str(folder / "tb"), purge_step=self.start if resume else None)
-        fast_checksums()  # before the loop: the first flush would make its tables
+        fast_checksums()
         if not resume:
             self.writer.add_text("config", as_markdown(OmegaConf.to_yaml(cfg, resolve=True)), 0)
         flush_every = OmegaConf.select(cfg, "log.flush_every")

@@ -137,17 +137,19 @@ def check_tensorboard(folder: Path, steps: int, trajectory: dict | None = None) 
 
 
 def test_event_checksums_are_tensorboards():
-    """The numpy CRC-32C of the event records (outputs.masked_crc32c) is TensorBoard's own, at
-    every length: the short ones it leaves to Python, the tables' and the longer ones."""
+    """The event records' checksums (outputs.masked_crc32c, by google-crc32c) are TensorBoard's
+    own Python ones at every length, and the CRC-32C is the standard one (its check value)."""
+    import google_crc32c
     from tensorboard.compat.tensorflow_stub.pywrap_tensorflow import masked_crc32c as python_crc
 
-    from selfdev_torch.outputs import CRC_BYTES, masked_crc32c
+    from selfdev_torch.outputs import masked_crc32c
 
     generator = np.random.default_rng(0)
-    lengths = [0, 1, 8, 63, 64, 65, 425, CRC_BYTES - 1, CRC_BYTES, CRC_BYTES + 1, 3000]
+    lengths = [0, 1, 8, 63, 64, 65, 425, 2047, 2048, 2049, 3000]
     for n in lengths:
         for data in (generator.integers(0, 256, n, dtype=np.uint8).tobytes(), b"\xff" * n, bytes(n)):
             assert masked_crc32c(data) == python_crc(data), n
+    assert google_crc32c.value(b"123456789") == 0xE3069283
     one, other = b"123456789" * 8, b"123456789" * 7 + b"x"
     assert masked_crc32c(one) == python_crc(one) != masked_crc32c(other)  # it reads the bytes
 
