@@ -5,6 +5,8 @@ fast step implements; anything else (a predictor, option or environment added la
 eager reference path, with one line saying why. See :mod:`selfdev_torch.fast.prototype`.
 """
 
-from selfdev_torch.fast.support import COMPILE_VALUES, compile_mode, unsupported
+from selfdev_torch.fast.support import COMPILE_VALUES, cache_dir, compile_mode, unsupported
 
-__all__ = ["COMPILE_VALUES", "compile_mode", "unsupported"]
+cache_dir()  # the compile cache's default location, before torch picks its own
+
+__all__ = ["COMPILE_VALUES", "cache_dir", "compile_mode", "unsupported"]

@@ -123,7 +123,7 @@ def measure(overrides: list[str], agents: int, steps: int, profile: bool = False
         "agent_steps_per_s": metrics["agent_steps_per_s"],
         "bytes_per_agent": _tensor_bytes(runner.simulation.state_dict()) / agents,
         "compile_s": metrics["compile_s"],
-        "fast": metrics["step"] == "fast",
+        "fast": metrics["step"] in ("fast", "compiled"),
     }
 
 

@@ -22,7 +22,7 @@ def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
     if reason is None and kind(agent) == "neural":
         from selfdev_torch.fast.neural import FastNeuralSimulation
 
-        return FastNeuralSimulation(agent, env)
+        return FastNeuralSimulation(agent, env, compiled=mode == "true")
     if reason is None:
         from selfdev_torch.fast.prototype import FastSimulation
 

@@ -24,10 +24,12 @@ those of the eager run (tests/test_fast_neural.py measures how close).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
+from selfdev_torch.agent import Agent
+from selfdev_torch.envs.base import Environment
 from selfdev_torch.predictors.base import detach_state, mean_abs_error, per_candidate, squeeze_state
 from selfdev_torch.predictors.neural import (
     MLP,
@@ -42,7 +44,11 @@ from selfdev_torch.predictors.recurrent import GRU, LSTM, Elman
 from selfdev_torch.run import Simulation
 from selfdev_torch.types import State, Tensor
 
+if TYPE_CHECKING:
+    from selfdev_torch.fast.compiled import CompiledTraining
+
 Grads = list[Tensor]
+Weights = dict[str, Tensor]
 Observed = tuple[Tensor, Tensor, Tensor, Tensor | None]  # Motiv(t+1), the errors of Πs, Πmotiv, Πm
 
 
@@ -50,6 +56,16 @@ class FastNeuralSimulation(Simulation):
     """:class:`Simulation` whose step trains the three neural devices by hand (module doc)."""
 
     step_kind = "fast"
+
+    def __init__(self, agent: Agent, env: Environment, compiled: bool = False) -> None:
+        super().__init__(agent, env)
+        self.training = None
+        if compiled:  # compile=true: the rollout and the training under torch.compile (fast/compiled.py)
+            from selfdev_torch.fast.compiled import CompiledRollout, CompiledTraining
+
+            self.step_kind = "compiled"
+            agent.actuation.anticipate = CompiledRollout(agent.actuation, agent.predictors)  # type: ignore[method-assign]
+            self.training = CompiledTraining(agent.predictors)
 
     def step(self) -> dict[str, Tensor]:
         with torch.no_grad():
@@ -87,7 +103,7 @@ class FastNeuralSimulation(Simulation):
             pairs.insert(0, Pair(pm, *pending_m))
         error_m = pairs[0].error() if pending_m is not None else None
         error_motiv = pair_motiv.error()
-        learn(pairs)
+        learn(pairs, self.training)
         a.states = a.states._replace(s=pair_s.state, motiv=pair_motiv.state)
         if pending_m is not None:
             a.states = a.states._replace(m=pairs[0].state)
@@ -117,26 +133,40 @@ class Pair:
         return mean_abs_error(prediction[:, 0], self.target)
 
 
-def learn(pairs: list[Pair]) -> None:
+def learn(pairs: list[Pair], training: CompiledTraining | None = None) -> None:
     """:meth:`NeuralPredictor.learn` (bptt = 1) of every pair: one update on the pair, then
-    ``replay_updates`` on pairs drawn from the ring, the devices' updates made in lockstep."""
+    ``replay_updates`` on pairs drawn from the ring, the devices' updates made in lockstep;
+    with ``training`` (``compile=true``), all of them in its one compiled graph (compiled on
+    the first step, which is eager: Πm has no pair yet)."""
     for pair in pairs:
         p = pair.predictor
         p._inputs.append(pair.x[:, None].clone())
         p._states.append(pair.before)
         p.stats["x"].add(pair.x)
         p.stats["y"].add(pair.target)
-    adam(
-        [
-            (pair, clipped(pair.predictor, pair.cache, _targets(pair.predictor, pair.target[:, None])))
-            for pair in pairs
-        ]
-    )
-    batches = []
+    targets = [_targets(pair.predictor, pair.target[:, None]) for pair in pairs]
+    rows = []
     for pair in pairs:
         p = pair.predictor
         p._remember(pair.x, pair.target, pair.before)
-        batches.append(_draws(p) if p.replay > 0 and p.replay_updates > 0 else [])
+        rows.append(_rows(p) if p.replay > 0 and p.replay_updates > 0 else None)
+    if training is not None and len(pairs) == len(training.predictors):
+        args = zip(pairs, targets, rows, strict=True)
+        training([training.args(pair.predictor, pair.cache[1], t, pair.before, r) for pair, t, r in args])
+    else:
+        if training is not None:
+            training.warm()
+        _learn_eager(pairs, targets, rows)
+    for pair in pairs:
+        pair.predictor.seen += 1
+        if pair.predictor.context == "refreshed" and pair.state is not None:
+            pair.refresh()
+
+
+def _learn_eager(pairs: list[Pair], targets: list[Tensor], rows: list[Tensor | None]) -> None:
+    """:func:`learn`'s updates as eager ops, bit for bit the eager step's."""
+    adam([(pair, clipped(pair.predictor, pair.cache, target)) for pair, target in zip(pairs, targets, strict=True)])
+    batches = [[] if r is None else _draws(pair.predictor, r) for pair, r in zip(pairs, rows, strict=True)]
     for update in range(max(len(b) for b in batches)):
         step = []
         for pair, drawn in zip(pairs, batches, strict=True):
@@ -145,16 +175,12 @@ def learn(pairs: list[Pair]) -> None:
                 cache = forward(pair.predictor, x, state)
                 step.append((pair, clipped(pair.predictor, cache, target)))
         adam(step)
-    for pair in pairs:
-        pair.predictor.seen += 1
-        if pair.predictor.context == "refreshed" and pair.state is not None:
-            pair.refresh()
 
 
-def clipped(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Grads:
+def clipped(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor, w: Weights | None = None) -> Grads:
     """:func:`gradients`, each agent's scaled down to norm ``p.clip`` where longer
     (:meth:`NeuralPredictor._clip`'s ops, in the same order)."""
-    grads = gradients(p, cache, target)
+    grads = gradients(p, cache, target, w)
     if p.clip > 0.0:
         scale = clip_scale(grads, p.clip)
         for g in grads:
@@ -162,12 +188,16 @@ def clipped(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Grads
     return grads
 
 
-def _draws(p: NeuralPredictor) -> list[tuple[Tensor, Tensor, State]]:
-    """The replay batches of :meth:`NeuralPredictor._replay`, inputs and targets standardised:
-    the same draws from the same stream, gathered from the ring and standardised at once (the
-    statistics do not change during the replay)."""
+def _rows(p: NeuralPredictor) -> Tensor:
+    """The rows of the ring :meth:`NeuralPredictor._replay` draws, ``(A, U, B)``, from its stream."""
     kept = min(p.seen + 1, p.replay)
-    draws = p.rng.bits((p.replay_updates, p.replay_batch)) % kept  # (A, U, B)
+    return p.rng.bits((p.replay_updates, p.replay_batch)) % kept
+
+
+def _draws(p: NeuralPredictor, draws: Tensor) -> list[tuple[Tensor, Tensor, State]]:
+    """The replay batches of :meth:`NeuralPredictor._replay` at the rows ``draws``, inputs and
+    targets standardised: gathered from the ring and standardised at once (the statistics do
+    not change during the replay)."""
     agent = torch.arange(p.agents, device=p.device)[:, None, None]
     batch = p.memory[agent, draws]  # (A, U, B, F)
     x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
@@ -201,14 +231,15 @@ def _scale(moments: RunningMoments, value: Tensor) -> Tensor:
     return (value - moments.mean.view(shape)) / moments.std.view(shape)
 
 
-def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Any, ...]:
+def forward(p: NeuralPredictor, x: Tensor, state: State, w: Weights | None = None) -> tuple[Any, ...]:
     """The eager ``cell`` of standardised ``x (A, B, D_in)``, keeping what the gradient needs:
-    ``(y, inputs, ..., state)``: a recurrent network's last item is its new state."""
-    w = p.params
+    ``(y, inputs, ..., state)``: a recurrent network's last item is its new state. ``w``: the
+    weights by name (default ``p.params``; the compiled step passes its own)."""
+    w = p.params if w is None else w
     if isinstance(p, GRU):
-        return _gru_forward(p, x, state)
+        return _gru_forward(w, x, state)
     if isinstance(p, LSTM):
-        return _lstm_forward(p, x, state)
+        return _lstm_forward(w, x, state)
     if isinstance(p, Elman):
         h0 = per_candidate(state, x.shape[1])
         h = torch.tanh(linear(x, w["weight_ih"], w["bias_ih"]) + linear(h0, w["weight_hh"], w["bias_hh"]))
@@ -220,7 +251,7 @@ def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Any, ...]:
     return linear(activations[-1], w["weight_out"], w["bias_out"]), *activations
 
 
-def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Grads:
+def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor, w: Weights | None = None) -> Grads:
     """The gradient of :meth:`NeuralPredictor._step`'s loss, ``½·mean((y − target)²)`` over pairs
     and features (``target`` standardised), for each weight in ``p.params``' order, as autograd
     computes it.
@@ -231,11 +262,11 @@ def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Gra
     """
     y = cache[0]
     dy = (y - target) * (1.0 / (y.shape[1] * y.shape[2]))
-    w = p.params
+    w = p.params if w is None else w
     if isinstance(p, GRU):
-        return _gru_gradients(p, cache, dy)
+        return _gru_gradients(w, cache, dy)
     if isinstance(p, LSTM):
-        return _lstm_gradients(p, cache, dy)
+        return _lstm_gradients(w, cache, dy)
     if isinstance(p, Elman):
         _, x, h0, h = cache
         dpre = torch.ops.aten.tanh_backward(dy.bmm(w["weight_out"]), h)
@@ -253,9 +284,8 @@ def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Gra
     return [grads[name] for name in w]
 
 
-def _gru_forward(p: GRU, x: Tensor, state: State) -> tuple[Any, ...]:
+def _gru_forward(w: Weights, x: Tensor, state: State) -> tuple[Any, ...]:
     """:meth:`GRU.recur` and the readout, the same ops, keeping what :func:`_gru_gradients` needs."""
-    w = p.params
     h0 = per_candidate(state, x.shape[1])
     gi, gh = linear(x, w["weight_ih"], w["bias_ih"]), linear(h0, w["weight_hh"], w["bias_hh"])
     i_r, i_z, i_n = gi.chunk(3, -1)
@@ -268,10 +298,9 @@ def _gru_forward(p: GRU, x: Tensor, state: State) -> tuple[Any, ...]:
     return linear(h, w["weight_out"], w["bias_out"]), x, h0, (t_r, t_z, r, keep, n, h_n), h
 
 
-def _gru_gradients(p: GRU, cache: tuple[Any, ...], dy: Tensor) -> Grads:
+def _gru_gradients(w: Weights, cache: tuple[Any, ...], dy: Tensor) -> Grads:
     """The GRU's backward as autograd runs it (``sigmoid(u) = ½ + ½·tanh(½u)``, chunks joined by
     ``cat``; a gradient reaching a tensor along two paths is their sum, which commutes)."""
-    w = p.params
     _, x, h0, (t_r, t_z, r, keep, n, h_n), h = cache
     dh = dy.bmm(w["weight_out"])
     dz = (dh * n).neg() + dh * h0
@@ -283,10 +312,9 @@ def _gru_gradients(p: GRU, cache: tuple[Any, ...], dy: Tensor) -> Grads:
     return [_weight(x, dgi), _weight(h0, dgh), dgi.sum(1), dgh.sum(1), _weight(h, dy), dy.sum(1)]
 
 
-def _lstm_forward(p: LSTM, x: Tensor, state: State) -> tuple[Any, ...]:
+def _lstm_forward(w: Weights, x: Tensor, state: State) -> tuple[Any, ...]:
     """:meth:`LSTM.recur` and the readout, the same ops, keeping what :func:`_lstm_gradients` needs."""
     assert isinstance(state, tuple)
-    w = p.params
     h0, c0 = (per_candidate(s, x.shape[1]) for s in state)
     gi, gh = linear(x, w["weight_ih"], w["bias_ih"]), linear(h0, w["weight_hh"], w["bias_hh"])
     i, f, g, o = (gi + gh).chunk(4, -1)
@@ -300,10 +328,9 @@ def _lstm_forward(p: LSTM, x: Tensor, state: State) -> tuple[Any, ...]:
     return linear(h, w["weight_out"], w["bias_out"]), x, h0, saved, h, (h, c)
 
 
-def _lstm_gradients(p: LSTM, cache: tuple[Any, ...], dy: Tensor) -> Grads:
+def _lstm_gradients(w: Weights, cache: tuple[Any, ...], dy: Tensor) -> Grads:
     """The LSTM's backward as autograd runs it (the output reads ``h``; ``c`` reaches the loss
     only through ``h``)."""
-    w = p.params
     _, x, h0, (c0, t_i, t_f, t_o, s_i, s_o, t_g, t_c), h, _ = cache
     dh = dy.bmm(w["weight_out"])
     dc = torch.ops.aten.tanh_backward(dh * s_o, t_c)

@@ -10,6 +10,8 @@ eagerly.
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -26,6 +28,7 @@ from selfdev_torch.reward import Reward
 from selfdev_torch.types import ConfigError
 
 COMPILE_VALUES = ("auto", "true", "false")
+CACHE_ENV = "TORCHINDUCTOR_CACHE_DIR"
 
 HYDRA = {"_target_", "_partial_"}
 PROTOTYPE_KEYS = HYDRA | {"capacity", "k", "every", "rate", "ridge", "replace"}
@@ -63,6 +66,18 @@ NEURAL_KEYS |= {"betas", "eps", "clip", "context", "moments_window"}
 OPTIMIZERS = (torch.optim.Adam, torch.optim.AdamW)  # the default optimizer (optimizer: null)
 # Adam's options the neural step implements, at these values (the default optimizer's)
 ADAM_FLAGS = {"amsgrad": False, "maximize": False, "capturable": False, "differentiable": False}
+
+
+def cache_dir() -> Path:
+    """Inductor's persistent cache (its FX graph and AOTAutograd caches, on by default in torch
+    2.x), where ``compile=true`` keeps its kernels: ``$TORCHINDUCTOR_CACHE_DIR`` if set, else
+    ``$XDG_CACHE_HOME/selfdev_torch/inductor`` (``~/.cache/...``), set here on the import of
+    :mod:`selfdev_torch.fast`: before torch (which building an optimizer imports) picks its own
+    default in ``/tmp``, which a reboot clears."""
+    if CACHE_ENV not in os.environ:
+        home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        os.environ[CACHE_ENV] = str(home / "selfdev_torch" / "inductor")
+    return Path(os.environ[CACHE_ENV])
 
 
 def compile_mode(cfg: DictConfig) -> str:

@@ -1,0 +1,233 @@
+"""``compile=true`` for the neural step: its two pure tensor parts under ``torch.compile``.
+
+- :class:`CompiledRollout`: the anticipation over candidates × horizon (eq 15,
+  :meth:`Actuation.anticipate` itself, traced), with the warm-up's tie as a tensor so that one
+  graph serves the whole run.
+- :class:`CompiledTraining`: the three devices' training of a step (eq 12-14, bptt = 1): the
+  online update and the ``replay_updates`` replay updates, each a forward, the hand gradient
+  of :mod:`selfdev_torch.fast.neural` and one Adam(W) update, unrolled into one graph. Its
+  arguments are explicit tensors, so a first call on placeholders compiles it in the first
+  step (``compile_s``), before Πm has its first pair.
+
+Both are compiled with ``fullgraph=True`` (a graph break is an error) and ``dynamic=False``:
+the shapes are those of the run, fixed from its first step. The fused kernels round
+differently from the eager ones (about 1e-7 per operation), so a compiled run is not the
+eager run bit for bit (tests/test_fast_compiled.py measures how close, and that the
+behaviour is the same). The compiled kernels are kept in inductor's persistent cache
+(:func:`selfdev_torch.fast.support.cache_dir`), so a later process compiles from it in seconds.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from selfdev_torch.actuation import Actuation
+from selfdev_torch.predictors.base import Devices
+from selfdev_torch.fast.neural import clipped, forward
+from selfdev_torch.predictors.neural import SQRT_12, NeuralPredictor, _from_parts, _parts
+from selfdev_torch.types import State, Tensor
+
+def _compile(function: Any, device: torch.device) -> Any:
+    """``torch.compile`` of one graph, shapes fixed; on CUDA with CUDA graphs (``reduce-overhead``)."""
+    mode = "reduce-overhead" if device.type == "cuda" else None
+    return torch.compile(function, fullgraph=True, dynamic=False, mode=mode)
+
+
+class Tied:
+    """A neural device as the rollout reads it: :meth:`NeuralPredictor.predict` with the warm-up's
+    tie (the mean target seen, 0.5 before any) chosen by the tensors ``tied`` and ``unseen``,
+    not by Python (a graph for each would be compiled)."""
+
+    def __init__(self, predictor: NeuralPredictor) -> None:
+        self.predictor = predictor
+        self.update()
+
+    def update(self) -> None:
+        """The tie of this step, from the pairs the device has seen."""
+        p = self.predictor
+        self.tied = torch.tensor(p.seen < p.warmup, device=p.device)
+        self.unseen = torch.tensor(p.seen == 0, device=p.device)
+
+    def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
+        p = self.predictor
+        y, state = p.forward(x, state)
+        tie = torch.where(self.unseen, 0.5, p.stats["y"].mean)[:, None]
+        return torch.where(self.tied, tie, p._unscale(y)), state
+
+
+class CompiledRollout:
+    """:meth:`Actuation.anticipate` of the neural devices, compiled; the warm-up's mirrored moves
+    (one candidate, only while Πmotiv's predictions tie) run it eagerly, so one graph serves."""
+
+    def __init__(self, actuation: Actuation, predictors: Devices) -> None:
+        self.eager = actuation.anticipate
+        self.devices = Devices(*(Tied(p) for p in predictors))
+        self.compiled = _compile(actuation.anticipate, predictors.m.device)
+
+    def __call__(self, commands: Tensor, sensory: Tensor, motiv: Tensor, predictors: Devices, states: Devices):
+        if commands.shape[1] == 1:
+            return self.eager(commands, sensory, motiv, predictors, states)
+        for device in self.devices:
+            device.update()
+        return self.compiled(commands, sensory, motiv, self.devices, states)
+
+
+class CompiledTraining:
+    """The training of Πm, Πs and Πmotiv in a step, one compiled graph (module doc).
+
+    Per device it takes: the online pair ``x (A, 1, D_in)`` (standardised), ``target
+    (A, 1, D_out)`` (standardised) and ``state``; the replay ring and the drawn rows ``(A, U, B)``;
+    the moments that standardise the drawn pairs; the weights and Adam's moments, updated in
+    place; and Adam's step sizes and bias corrections for each of its ``1 + U`` updates.
+    """
+
+    def __init__(self, predictors: Devices) -> None:
+        self.predictors = predictors
+        self.hyper = [_hyper(p) for p in predictors]  # constants of the graph, read once
+        self.compiled = _compile(self._train, predictors.m.device)
+
+    def _train(self, devices: list[dict[str, Any]]) -> None:
+        for p, hyper, args in zip(self.predictors, self.hyper, devices, strict=True):
+            _train_device(p, hyper, **args)
+
+    def warm(self) -> None:
+        """Compiles the graph on placeholders of the run's shapes (nothing of the run changes)."""
+        self.compiled([_placeholders(p) for p in self.predictors])
+
+    def __call__(self, devices: list[dict[str, Any]]) -> None:
+        self.compiled(devices)
+
+    @staticmethod
+    def args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State, rows: Tensor | None) -> dict:
+        """The arguments for device ``p`` this step (its optimizer's state made and its step
+        counts advanced, as ``torch.optim.Adam.step`` would)."""
+        return _device_args(p, x, target, state, rows)
+
+
+def _hyper(p: NeuralPredictor) -> tuple[float, float, float, float, float]:
+    """Adam(W)'s ``lr, β1, β2, eps, weight_decay`` of device ``p``."""
+    group = p.optimizer.param_groups[0]
+    (beta1, beta2) = group["betas"]
+    return group["lr"], beta1, beta2, group["eps"], group["weight_decay"]
+
+
+def _device_args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State, rows: Tensor | None) -> dict:
+    optimizer = p.optimizer
+    lr, beta1, beta2, _, _ = _hyper(p)
+    params = list(p.params.values())
+    states = [optimizer.state[param] for param in params]
+    if not states[0]:
+        for param, state_ in zip(params, states, strict=True):
+            state_.update(step=torch.tensor(0.0), exp_avg=torch.zeros_like(param))
+            state_["exp_avg_sq"] = torch.zeros_like(param)
+    updates = 1 + (0 if rows is None else rows.shape[1])
+    count = states[0]["step"].item()
+    torch._foreach_add_([s["step"] for s in states], float(updates))
+    counts = [count + 1 + u for u in range(updates)]
+    sizes = torch.tensor([-(lr / (1 - beta1**c)) for c in counts], device=p.device)
+    roots = torch.tensor([(1 - beta2**c) ** 0.5 for c in counts], device=p.device)
+    moments = p.stats["x"], p.stats["y"]
+    return {
+        "x": x,
+        "target": target,
+        "state": state,
+        "memory": p.memory if rows is not None else None,
+        "rows": rows,
+        "scales": (moments[0].mean, moments[0].std, moments[1].mean, moments[1].std),
+        "params": params,
+        "avgs": [s["exp_avg"] for s in states],
+        "squares": [s["exp_avg_sq"] for s in states],
+        "sizes": sizes,
+        "roots": roots,
+    }
+
+
+def _placeholders(p: NeuralPredictor) -> dict:
+    """:func:`device_args` of the run's shapes, on copies: what :meth:`CompiledTraining.warm` reads."""
+    agents, replayed = p.agents, p.replay > 0 and p.replay_updates > 0
+    rows = torch.zeros(agents, p.replay_updates, p.replay_batch, dtype=torch.int64, device=p.device)
+    width = p.in_dim + p.out_dim + sum(part.shape[-1] for part in _parts(p.initial_state(1)))
+    params = [w.detach().clone().requires_grad_(w.requires_grad) for w in p.params.values()]
+    scales = tuple(torch.ones(agents, d, device=p.device) for d in (p.in_dim, p.in_dim, p.out_dim, p.out_dim))
+    updates = 1 + (p.replay_updates if replayed else 0)
+    return {
+        "x": torch.zeros(agents, 1, p.in_dim, device=p.device),
+        "target": torch.zeros(agents, 1, p.out_dim, device=p.device),
+        "state": p.initial_state(agents),
+        "memory": torch.zeros(agents, p.replay, width, device=p.device) if replayed else None,
+        "rows": rows if replayed else None,
+        "scales": scales,
+        "params": params,
+        "avgs": [torch.zeros_like(w) for w in params],
+        "squares": [torch.zeros_like(w) for w in params],
+        "sizes": torch.zeros(updates, device=p.device),
+        "roots": torch.ones(updates, device=p.device),
+    }
+
+
+def _train_device(
+    p: NeuralPredictor,
+    hyper: tuple[float, ...],
+    x: Tensor,
+    target: Tensor,
+    state: State,
+    memory: Tensor | None,
+    rows: Tensor | None,
+    scales: tuple[Tensor, ...],
+    params: list[Tensor],
+    avgs: list[Tensor],
+    squares: list[Tensor],
+    sizes: Tensor,
+    roots: Tensor,
+) -> None:
+    """One device's ``1 + U`` updates (:func:`selfdev_torch.fast.neural.learn`'s, in order)."""
+    weights = dict(zip(p.params, params, strict=True))
+    batches = [(x, target, state)]
+    if memory is not None and rows is not None:
+        batches += _replayed(p, memory, rows, scales)
+    for update, (inputs, targets, before) in enumerate(batches):
+        grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
+        _adam(hyper, params, grads, avgs, squares, sizes[update], roots[update])
+
+
+def _replayed(p: NeuralPredictor, memory: Tensor, rows: Tensor, scales: tuple[Tensor, ...]) -> list:
+    """The drawn pairs ``rows (A, U, B)`` of the ring, standardised (fast/neural.py's ``_draws``)."""
+    agent = torch.arange(p.agents, device=memory.device)[:, None, None]
+    batch = memory[agent, rows]  # (A, U, B, F)
+    x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
+    state = _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))
+    mean_x, std_x, mean_y, std_y = scales
+    if p.standardise:
+        running = p.inputs == "running"
+        x = (x - mean_x[:, None, None]) / std_x[:, None, None] if running else (x - 0.5) * SQRT_12
+        target = (target - mean_y[:, None, None]) / std_y[:, None, None]
+    if isinstance(state, tuple):
+        states: list[Any] = list(zip(*(part.unbind(1) for part in state), strict=True))
+    elif isinstance(state, Tensor):
+        states = list(state.unbind(1))
+    else:
+        states = [None] * rows.shape[1]
+    return list(zip(x.unbind(1), target.unbind(1), states, strict=True))
+
+
+def _adam(
+    hyper: tuple[float, ...],
+    params: list[Tensor],
+    grads: list[Tensor],
+    avgs: list[Tensor],
+    squares: list[Tensor],
+    size: Tensor,
+    root: Tensor,
+) -> None:
+    """One Adam(W) update (``_single_tensor_adam``'s arithmetic) with the step size
+    ``size = −lr / (1 − β1^t)`` and ``root = √(1 − β2^t)`` given as tensors (one graph for every t)."""
+    lr, beta1, beta2, eps, decay = hyper
+    for param, grad, avg, square in zip(params, grads, avgs, squares, strict=True):
+        if decay != 0:
+            param.mul_(1 - lr * decay)
+        avg.lerp_(grad, 1 - beta1)
+        square.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+        param.add_(size * (avg / (square.sqrt() / root + eps)))
+
