@@ -24,10 +24,12 @@ from typing import Any
 import torch
 
 from selfdev_torch.actuation import Actuation
+from selfdev_torch.fast.neural import clipped, draws, forward, replays
 from selfdev_torch.predictors.base import Devices
-from selfdev_torch.fast.neural import clipped, forward
-from selfdev_torch.predictors.neural import SQRT_12, NeuralPredictor, _from_parts, _parts
+from selfdev_torch.predictors.neural import NeuralPredictor, _parts
+from selfdev_torch.rng import _mix32, _mix32_int
 from selfdev_torch.types import State, Tensor
+
 
 def _compile(function: Any, device: torch.device) -> Any:
     """``torch.compile`` of one graph, shapes fixed; on CUDA with CUDA graphs (``reduce-overhead``)."""
@@ -66,7 +68,9 @@ class CompiledRollout:
         self.devices = Devices(*(Tied(p) for p in predictors))
         self.compiled = _compile(actuation.anticipate, predictors.m.device)
 
-    def __call__(self, commands: Tensor, sensory: Tensor, motiv: Tensor, predictors: Devices, states: Devices):
+    def __call__(
+        self, commands: Tensor, sensory: Tensor, motiv: Tensor, predictors: Devices, states: Devices
+    ) -> Tensor:
         if commands.shape[1] == 1:
             return self.eager(commands, sensory, motiv, predictors, states)
         for device in self.devices:
@@ -78,9 +82,9 @@ class CompiledTraining:
     """The training of Πm, Πs and Πmotiv in a step, one compiled graph (module doc).
 
     Per device it takes: the online pair ``x (A, 1, D_in)`` (standardised), ``target
-    (A, 1, D_out)`` (standardised) and ``state``; the replay ring and the drawn rows ``(A, U, B)``;
-    the moments that standardise the drawn pairs; the weights and Adam's moments, updated in
-    place; and Adam's step sizes and bias corrections for each of its ``1 + U`` updates.
+    (A, 1, D_out)`` (standardised) and ``state``; the replay ring and its stream's next draw
+    (:func:`_draw`); the weights and Adam's moments, updated in place; and Adam's step sizes
+    and bias corrections for each of its ``1 + U`` updates.
     """
 
     def __init__(self, predictors: Devices) -> None:
@@ -100,10 +104,10 @@ class CompiledTraining:
         self.compiled(devices)
 
     @staticmethod
-    def args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State, rows: Tensor | None) -> dict:
+    def args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State) -> dict:
         """The arguments for device ``p`` this step (its optimizer's state made and its step
-        counts advanced, as ``torch.optim.Adam.step`` would)."""
-        return _device_args(p, x, target, state, rows)
+        counts advanced, as ``torch.optim.Adam.step`` would; its replay stream advanced)."""
+        return _device_args(p, x, target, state)
 
 
 def _hyper(p: NeuralPredictor) -> tuple[float, float, float, float, float]:
@@ -113,7 +117,7 @@ def _hyper(p: NeuralPredictor) -> tuple[float, float, float, float, float]:
     return group["lr"], beta1, beta2, group["eps"], group["weight_decay"]
 
 
-def _device_args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State, rows: Tensor | None) -> dict:
+def _device_args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State) -> dict:
     optimizer = p.optimizer
     lr, beta1, beta2, _, _ = _hyper(p)
     params = list(p.params.values())
@@ -122,20 +126,18 @@ def _device_args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State, ro
         for param, state_ in zip(params, states, strict=True):
             state_.update(step=torch.tensor(0.0), exp_avg=torch.zeros_like(param))
             state_["exp_avg_sq"] = torch.zeros_like(param)
-    updates = 1 + (0 if rows is None else rows.shape[1])
+    updates = 1 + (p.replay_updates if replays(p) else 0)
     count = states[0]["step"].item()
     torch._foreach_add_([s["step"] for s in states], float(updates))
     counts = [count + 1 + u for u in range(updates)]
     sizes = torch.tensor([-(lr / (1 - beta1**c)) for c in counts], device=p.device)
     roots = torch.tensor([(1 - beta2**c) ** 0.5 for c in counts], device=p.device)
-    moments = p.stats["x"], p.stats["y"]
     return {
         "x": x,
         "target": target,
         "state": state,
-        "memory": p.memory if rows is not None else None,
-        "rows": rows,
-        "scales": (moments[0].mean, moments[0].std, moments[1].mean, moments[1].std),
+        "memory": p.memory if replays(p) else None,
+        "draw": _draw(p) if replays(p) else None,
         "params": params,
         "avgs": [s["exp_avg"] for s in states],
         "squares": [s["exp_avg_sq"] for s in states],
@@ -146,19 +148,17 @@ def _device_args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State, ro
 
 def _placeholders(p: NeuralPredictor) -> dict:
     """:func:`device_args` of the run's shapes, on copies: what :meth:`CompiledTraining.warm` reads."""
-    agents, replayed = p.agents, p.replay > 0 and p.replay_updates > 0
-    rows = torch.zeros(agents, p.replay_updates, p.replay_batch, dtype=torch.int64, device=p.device)
+    agents, replayed = p.agents, replays(p)
+    draw = (p.rng._key.clone(), torch.zeros((), dtype=torch.int64), torch.ones((), dtype=torch.int64))
     width = p.in_dim + p.out_dim + sum(part.shape[-1] for part in _parts(p.initial_state(1)))
     params = [w.detach().clone().requires_grad_(w.requires_grad) for w in p.params.values()]
-    scales = tuple(torch.ones(agents, d, device=p.device) for d in (p.in_dim, p.in_dim, p.out_dim, p.out_dim))
     updates = 1 + (p.replay_updates if replayed else 0)
     return {
         "x": torch.zeros(agents, 1, p.in_dim, device=p.device),
         "target": torch.zeros(agents, 1, p.out_dim, device=p.device),
         "state": p.initial_state(agents),
         "memory": torch.zeros(agents, p.replay, width, device=p.device) if replayed else None,
-        "rows": rows if replayed else None,
-        "scales": scales,
+        "draw": draw if replayed else None,
         "params": params,
         "avgs": [torch.zeros_like(w) for w in params],
         "squares": [torch.zeros_like(w) for w in params],
@@ -174,8 +174,7 @@ def _train_device(
     target: Tensor,
     state: State,
     memory: Tensor | None,
-    rows: Tensor | None,
-    scales: tuple[Tensor, ...],
+    draw: tuple[Tensor, Tensor, Tensor] | None,
     params: list[Tensor],
     avgs: list[Tensor],
     squares: list[Tensor],
@@ -185,31 +184,29 @@ def _train_device(
     """One device's ``1 + U`` updates (:func:`selfdev_torch.fast.neural.learn`'s, in order)."""
     weights = dict(zip(p.params, params, strict=True))
     batches = [(x, target, state)]
-    if memory is not None and rows is not None:
-        batches += _replayed(p, memory, rows, scales)
+    if memory is not None and draw is not None:
+        batches += draws(p, _rows(p, *draw), memory)
     for update, (inputs, targets, before) in enumerate(batches):
         grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
         _adam(hyper, params, grads, avgs, squares, sizes[update], roots[update])
 
 
-def _replayed(p: NeuralPredictor, memory: Tensor, rows: Tensor, scales: tuple[Tensor, ...]) -> list:
-    """The drawn pairs ``rows (A, U, B)`` of the ring, standardised (fast/neural.py's ``_draws``)."""
-    agent = torch.arange(p.agents, device=memory.device)[:, None, None]
-    batch = memory[agent, rows]  # (A, U, B, F)
-    x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
-    state = _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))
-    mean_x, std_x, mean_y, std_y = scales
-    if p.standardise:
-        running = p.inputs == "running"
-        x = (x - mean_x[:, None, None]) / std_x[:, None, None] if running else (x - 0.5) * SQRT_12
-        target = (target - mean_y[:, None, None]) / std_y[:, None, None]
-    if isinstance(state, tuple):
-        states: list[Any] = list(zip(*(part.unbind(1) for part in state), strict=True))
-    elif isinstance(state, Tensor):
-        states = list(state.unbind(1))
-    else:
-        states = [None] * rows.shape[1]
-    return list(zip(x.unbind(1), target.unbind(1), states, strict=True))
+def _draw(p: NeuralPredictor) -> tuple[Tensor, Tensor, Tensor]:
+    """What :func:`_rows` needs of the replay stream's next draw: its key, the hash of its
+    counter (which advances here) and the pairs kept: :meth:`AgentRNG.bits`' Python half."""
+    rng = p.rng
+    salt = torch.tensor(_mix32_int(rng._counter), dtype=torch.int64)
+    rng._counter += 1
+    return rng._key, salt, torch.tensor(min(p.seen + 1, p.replay), dtype=torch.int64)
+
+
+def _rows(p: NeuralPredictor, key: Tensor, salt: Tensor, kept: Tensor) -> Tensor:
+    """The replay's drawn rows ``(A, U, B)``: :meth:`AgentRNG.bits` ``% kept``, in the graph
+    (integer hashing: the same numbers as the eager draw)."""
+    index = torch.arange(p.replay_updates * p.replay_batch, device=key.device, dtype=torch.int64)
+    draw = _mix32(key ^ salt.to(key.device))
+    bits = _mix32(_mix32(draw[:, None] ^ index[None, :]) ^ key[:, None])
+    return bits.reshape(p.agents, p.replay_updates, p.replay_batch) % kept.to(key.device)
 
 
 def _adam(
@@ -230,4 +227,3 @@ def _adam(
         avg.lerp_(grad, 1 - beta1)
         square.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
         param.add_(size * (avg / (square.sqrt() / root + eps)))
-

@@ -49,6 +49,7 @@ if TYPE_CHECKING:
 
 Grads = list[Tensor]
 Weights = dict[str, Tensor]
+Pairs = tuple[Tensor, Tensor, State]  # standardised inputs (A, B, D_in), targets (A, B, D_out), states
 Observed = tuple[Tensor, Tensor, Tensor, Tensor | None]  # Motiv(t+1), the errors of Πs, Πmotiv, Πm
 
 
@@ -145,28 +146,25 @@ def learn(pairs: list[Pair], training: CompiledTraining | None = None) -> None:
         p.stats["x"].add(pair.x)
         p.stats["y"].add(pair.target)
     targets = [_targets(pair.predictor, pair.target[:, None]) for pair in pairs]
-    rows = []
     for pair in pairs:
-        p = pair.predictor
-        p._remember(pair.x, pair.target, pair.before)
-        rows.append(_rows(p) if p.replay > 0 and p.replay_updates > 0 else None)
+        pair.predictor._remember(pair.x, pair.target, pair.before)
     if training is not None and len(pairs) == len(training.predictors):
-        args = zip(pairs, targets, rows, strict=True)
-        training([training.args(pair.predictor, pair.cache[1], t, pair.before, r) for pair, t, r in args])
+        args = zip(pairs, targets, strict=True)
+        training([training.args(pair.predictor, pair.cache[1], t, pair.before) for pair, t in args])
     else:
         if training is not None:
             training.warm()
-        _learn_eager(pairs, targets, rows)
+        _learn_eager(pairs, targets)
     for pair in pairs:
         pair.predictor.seen += 1
         if pair.predictor.context == "refreshed" and pair.state is not None:
             pair.refresh()
 
 
-def _learn_eager(pairs: list[Pair], targets: list[Tensor], rows: list[Tensor | None]) -> None:
+def _learn_eager(pairs: list[Pair], targets: list[Tensor]) -> None:
     """:func:`learn`'s updates as eager ops, bit for bit the eager step's."""
-    adam([(pair, clipped(pair.predictor, pair.cache, target)) for pair, target in zip(pairs, targets, strict=True)])
-    batches = [[] if r is None else _draws(pair.predictor, r) for pair, r in zip(pairs, rows, strict=True)]
+    adam([(pair, clipped(pair.predictor, pair.cache, t)) for pair, t in zip(pairs, targets, strict=True)])
+    batches = [draws(p, _rows(p)) if replays(p) else [] for p in (pair.predictor for pair in pairs)]
     for update in range(max(len(b) for b in batches)):
         step = []
         for pair, drawn in zip(pairs, batches, strict=True):
@@ -188,18 +186,23 @@ def clipped(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor, w: Weigh
     return grads
 
 
+def replays(p: NeuralPredictor) -> bool:
+    """Whether ``p`` makes replay updates."""
+    return p.replay > 0 and p.replay_updates > 0
+
+
 def _rows(p: NeuralPredictor) -> Tensor:
     """The rows of the ring :meth:`NeuralPredictor._replay` draws, ``(A, U, B)``, from its stream."""
     kept = min(p.seen + 1, p.replay)
     return p.rng.bits((p.replay_updates, p.replay_batch)) % kept
 
 
-def _draws(p: NeuralPredictor, draws: Tensor) -> list[tuple[Tensor, Tensor, State]]:
-    """The replay batches of :meth:`NeuralPredictor._replay` at the rows ``draws``, inputs and
-    targets standardised: gathered from the ring and standardised at once (the statistics do
-    not change during the replay)."""
+def draws(p: NeuralPredictor, rows: Tensor, memory: Tensor | None = None) -> list[Pairs]:
+    """The replay batches of :meth:`NeuralPredictor._replay` at ``rows (A, U, B)`` of the ring
+    (``memory``, default ``p.memory``), inputs and targets standardised: gathered from the ring
+    and standardised at once (the statistics do not change during the replay)."""
     agent = torch.arange(p.agents, device=p.device)[:, None, None]
-    batch = p.memory[agent, draws]  # (A, U, B, F)
+    batch = (p.memory if memory is None else memory)[agent, rows]  # (A, U, B, F)
     x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
     state = _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))
     states: list[Any] = [None] * p.replay_updates
@@ -269,18 +272,18 @@ def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor, w: Wei
         return _lstm_gradients(w, cache, dy)
     if isinstance(p, Elman):
         _, x, h0, h = cache
-        dpre = torch.ops.aten.tanh_backward(dy.bmm(w["weight_out"]), h)
+        dpre = torch.ops.aten.tanh_backward(_bmm(dy, w["weight_out"]), h)
         g_ih, g_hh, g_out = _weight(x, dpre), _weight(h0, dpre), _weight(h, dy)
         return [g_ih, g_hh, dpre.sum(1), dpre.sum(1), g_out, dy.sum(1)]
     assert isinstance(p, MLP)
     activations = cache[1:]
     grads = {"weight_out": _weight(activations[-1], dy), "bias_out": dy.sum(1)}
-    delta = dy.bmm(w["weight_out"])
+    delta = _bmm(dy, w["weight_out"])
     for i in reversed(range(p.layers)):
         delta = torch.ops.aten.tanh_backward(delta, activations[i + 1])
         grads[f"weight_{i}"], grads[f"bias_{i}"] = _weight(activations[i], delta), delta.sum(1)
         if i > 0:
-            delta = delta.bmm(w[f"weight_{i}"])
+            delta = _bmm(delta, w[f"weight_{i}"])
     return [grads[name] for name in w]
 
 
@@ -302,7 +305,7 @@ def _gru_gradients(w: Weights, cache: tuple[Any, ...], dy: Tensor) -> Grads:
     """The GRU's backward as autograd runs it (``sigmoid(u) = ½ + ½·tanh(½u)``, chunks joined by
     ``cat``; a gradient reaching a tensor along two paths is their sum, which commutes)."""
     _, x, h0, (t_r, t_z, r, keep, n, h_n), h = cache
-    dh = dy.bmm(w["weight_out"])
+    dh = _bmm(dy, w["weight_out"])
     dz = (dh * n).neg() + dh * h0
     dpre_n = torch.ops.aten.tanh_backward(dh * keep, n)
     du_r = torch.ops.aten.tanh_backward((dpre_n * h_n) * 0.5, t_r) * 0.5
@@ -332,7 +335,7 @@ def _lstm_gradients(w: Weights, cache: tuple[Any, ...], dy: Tensor) -> Grads:
     """The LSTM's backward as autograd runs it (the output reads ``h``; ``c`` reaches the loss
     only through ``h``)."""
     _, x, h0, (c0, t_i, t_f, t_o, s_i, s_o, t_g, t_c), h, _ = cache
-    dh = dy.bmm(w["weight_out"])
+    dh = _bmm(dy, w["weight_out"])
     dc = torch.ops.aten.tanh_backward(dh * s_o, t_c)
     d_o = torch.ops.aten.tanh_backward((dh * t_c) * 0.5, t_o) * 0.5
     d_f = torch.ops.aten.tanh_backward((dc * c0) * 0.5, t_f) * 0.5
@@ -345,7 +348,17 @@ def _lstm_gradients(w: Weights, cache: tuple[Any, ...], dy: Tensor) -> Grads:
 
 def _weight(x: Tensor, delta: Tensor) -> Tensor:
     """``∂W`` of ``linear(x, W, b)`` for the upstream ``delta``: ``baddbmm``'s ``batch2`` gradient."""
+    if torch.compiler.is_compiling():  # see _bmm
+        return (delta[..., :, None] * x[..., None, :]).sum(1)
     return x.transpose(1, 2).bmm(delta).transpose(1, 2)
+
+
+def _bmm(a: Tensor, b: Tensor) -> Tensor:
+    """``a (A, N, K) @ b (A, K, M)``; compiled (``compile=true``), a product and sum that inductor
+    fuses into its own loops instead of a ``bmm`` call per use (the calls dominated at 1 agent)."""
+    if torch.compiler.is_compiling():
+        return (a[..., :, :, None] * b[:, None]).sum(-2)
+    return a.bmm(b)
 
 
 def adam(step: list[tuple[Pair, Grads]]) -> None:

@@ -33,6 +33,8 @@ CONTEXTS = ("kept", "refreshed")  # which recurrent state learn hands on (Neural
 
 def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     """Per-agent affine map: ``x (A, N, D_in)``, ``weight (A, D_out, D_in)``, ``bias (A, D_out)``."""
+    if torch.compiler.is_compiling():  # compile=true (fast/compiled.py): a sum inductor fuses, no bmm call
+        return bias[:, None] + (x[..., None, :] * weight[:, None]).sum(-1)
     return torch.baddbmm(bias[:, None], x, weight.transpose(1, 2))
 
 

@@ -1,0 +1,175 @@
+"""``compile=true`` for the neural step (selfdev_torch/fast/compiled.py).
+
+Cheap tests run the compiled functions' code uncompiled: it is the eager step's arithmetic in
+another form (the replay draws bit for bit, the training within float32 rounding). The slow
+tests compile (minutes cold, seconds from the cache): the compiled functions against the eager
+ones on the same inputs, a population against its agents run alone, and the behaviour of 16
+agents compiled against eager.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+
+import numpy as np
+import pytest
+import torch
+from test_fast import simulate  # tests/test_fast.py
+from test_fast_neural import ELMAN, PLAIN, _cfg  # tests/test_fast_neural.py
+
+from selfdev_torch import fast, robustness
+from selfdev_torch.analysis import Scene
+from selfdev_torch.fast import compiled
+from selfdev_torch.fast.dispatch import simulation_for
+from selfdev_torch.fast.neural import FastNeuralSimulation
+from selfdev_torch.outputs import Recorder
+from selfdev_torch.run import build
+from selfdev_torch.stats import mean_ci, wilson_interval
+
+pytestmark = pytest.mark.usefixtures("one_thread_module")
+
+SHORT = [*ELMAN, "predictor.warmup=15", "predictor.replay_batch=16"]
+
+
+def close(a, b, where: str = "", tolerance: float = 1e-5) -> None:
+    """Nested states and rows equal within ``tolerance`` (floats) or exactly (the rest)."""
+    if isinstance(a, torch.Tensor):
+        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and a.shape == b.shape, where
+        if a.is_floating_point():
+            assert torch.allclose(a, b, rtol=0.0, atol=tolerance), (where, (a - b).abs().max().item())
+        else:
+            assert torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            close(a[key], b[key], f"{where}.{key}", tolerance)
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            close(x, y, f"{where}[{i}]", tolerance)
+    else:
+        assert a == b, where
+
+
+def test_the_compile_cache_defaults_to_the_users_cache_folder(monkeypatch, tmp_path):
+    monkeypatch.delenv(fast.support.CACHE_ENV, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert fast.cache_dir() == tmp_path / "selfdev_torch" / "inductor"
+    assert os.environ[fast.support.CACHE_ENV] == str(tmp_path / "selfdev_torch" / "inductor")
+    monkeypatch.setenv(fast.support.CACHE_ENV, str(tmp_path / "own"))
+    assert fast.cache_dir() == tmp_path / "own"  # a folder the user set is kept
+
+
+def test_the_replay_draws_in_the_graph_are_the_streams_own(make_cfg):
+    agent, _, _ = build(make_cfg("predictor=elman", "predictor.replay_batch=16", agents=3))
+    p = agent.predictors.s
+    p.seen = 7  # 8 pairs kept
+    twin = copy.deepcopy(p.rng)
+    rows = compiled._rows(p, *compiled._draw(p))
+    assert torch.equal(rows, twin.bits((p.replay_updates, p.replay_batch)) % 8)
+    assert p.rng._counter == twin._counter  # the stream advanced as the eager draw advances it
+
+
+def _trained(overrides: list[str], steps: int, compile_value: str) -> dict:
+    """The state after ``steps`` steps with ``compile_value``, the compiled path run uncompiled."""
+    cfg = _cfg(overrides, steps, 3)
+    cfg.compile = compile_value
+    agent, env, _ = build(cfg)
+    simulation = simulation_for(cfg, agent, env)
+    if compile_value == "true":  # the functions torch.compile would trace, run as Python
+        training = simulation.training
+        training.compiled = training._train
+        rollout = agent.actuation.anticipate
+        rollout.compiled = rollout.eager  # Actuation.anticipate, given the Tied devices
+    torch.manual_seed(0)
+    for _ in range(steps):
+        simulation.step()
+    return simulation.state_dict()
+
+
+@pytest.mark.parametrize("name", ["elman", "lstm, AdamW", "mlp, 2 layers, AdamW, running inputs"])
+def test_the_compiled_training_is_the_eager_training_run_uncompiled(name):
+    """The graph's code (explicit weights, Adam's step sizes as tensors, the draws in the graph)
+    gives the eager step's weights within float32 rounding over 25 steps, warm-up and replay."""
+    from test_fast_neural import TRAININGS
+
+    overrides = [*TRAININGS[name], "predictor.warmup=10", "predictor.replay_batch=16"]
+    eager, fused = _trained(overrides, 25, "auto"), _trained(overrides, 25, "true")
+    close(eager["agent"]["predictors"], fused["agent"]["predictors"], "predictors", 1e-5)
+
+
+def test_compile_true_names_its_step(make_cfg):
+    cfg = make_cfg(*ELMAN, agents=1)
+    cfg.compile = "true"
+    agent, env, _ = build(cfg)
+    simulation = simulation_for(cfg, agent, env)
+    assert type(simulation) is FastNeuralSimulation and simulation.step_kind == "compiled"
+
+
+# ---- compiled (slow: each configuration compiles, minutes cold, seconds from the cache) ----
+
+
+def _lockstep(overrides: list[str], steps: int, agents: int) -> int:
+    """Each step from the eager run's state: the compiled step's row and state within 1e-5 of
+    the eager step's; returns the steps compared."""
+    eager = simulation_for(*_built(overrides, steps, agents, "auto"))
+    fused = simulation_for(*_built(overrides, steps, agents, "true"))
+    assert fused.step_kind == "compiled"
+    for t in range(steps):
+        fused.load_state_dict(copy.deepcopy(eager.state_dict()))
+        row_fused, row_eager = fused.step(), eager.step()
+        close(row_eager, row_fused, f"step {t}")
+        close(eager.state_dict()["agent"], fused.state_dict()["agent"], f"step {t} state")
+    return steps
+
+
+def _built(overrides: list[str], steps: int, agents: int, compile_value: str):
+    cfg = _cfg(overrides, steps, agents)
+    cfg.compile = compile_value
+    agent, env, _ = build(cfg)
+    return cfg, agent, env
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("overrides", [ELMAN, [*ELMAN, *PLAIN, "predictor.lr=0.02"]], ids=["elman", "plain"])
+def test_compiled_step_equals_the_eager_step_on_the_same_inputs(overrides):
+    """(a) of the issue's equivalence: 500 steps × 4 agents, the warm-up's end included."""
+    assert _lockstep(overrides, 500, 4) == 500
+
+
+@pytest.mark.slow
+def test_a_compiled_population_agent_equals_its_run_alone():
+    """The kernels do not round an agent's numbers by the population size: bit for bit."""
+    overrides = [*SHORT, "seed=7"]
+    _, population, _ = simulate(_cfg(overrides, 40, 3), "true")
+    for i in range(3):
+        _, alone, _ = simulate(_cfg([*overrides, f"seed={7 + i}"], 40, 1), "true")
+        for t, (row, own) in enumerate(zip(population, alone, strict=True)):
+            for key, value in own.items():
+                assert torch.equal(row[key][i : i + 1], value), (i, t, key)
+
+
+def _figures(compile_value: str, agents: int, steps: int, seed: int) -> robustness.Result:
+    cfg = _cfg(["experiment=light_stability", "predictor=elman", f"seed={seed}"], steps, agents)
+    cfg.compile = compile_value
+    agent, env, device = build(cfg)
+    recorder = Recorder(agents, steps, device, cfg.log.flush_every)
+    simulation_for(cfg, agent, env).run(steps, recorder, progress=False)
+    recorder.flush()
+    return robustness.evaluate("light_stability", recorder.trajectory(), Scene.of(env))
+
+
+@pytest.mark.slow
+def test_compiled_behaviour_over_16_seeds_is_the_eager_behaviour():
+    """(b): light_stability with Elman devices, 16 agents: each check's pass count, and the mean
+    of each per-agent figure, lie in the other's 95% interval band (they overlap)."""
+    eager, fused = (_figures(value, 16, 1500, 900) for value in ("auto", "true"))
+    for a, b in zip(eager.checks, fused.checks, strict=True):
+        low_a, high_a = wilson_interval(int(a.passed.sum()), 16)
+        low_b, high_b = wilson_interval(int(b.passed.sum()), 16)
+        assert low_a <= high_b and low_b <= high_a, a.key
+    for key, values in eager.per_agent.items():
+        figures = (np.asarray(v, float) for v in (values, fused.per_agent[key]))
+        (low_a, high_a), (low_b, high_b) = (mean_ci(v) for v in figures)
+        assert low_a <= high_b and low_b <= high_a, key
