@@ -79,7 +79,7 @@ def _trained(overrides: list[str], steps: int, compile_value: str) -> dict:
     simulation = simulation_for(cfg, agent, env)
     if compile_value == "true":  # the functions torch.compile would trace, run as Python
         training = simulation.training
-        training.compiled = training._train
+        training.online, training.replay = training._online, training._replay
         rollout = agent.actuation.anticipate
         rollout.compiled = rollout.eager  # Actuation.anticipate, given the Tied devices
     torch.manual_seed(0)

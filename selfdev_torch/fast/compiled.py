@@ -79,35 +79,76 @@ class CompiledRollout:
 
 
 class CompiledTraining:
-    """The training of Πm, Πs and Πmotiv in a step, one compiled graph (module doc).
+    """The training of Πm, Πs and Πmotiv in a step as compiled graphs (module doc): one for the
+    three online updates, which also draws the replay rows, then one per replay update (the
+    same graph each time), the devices in lockstep. One graph for all ``1 + U`` updates would
+    be faster to call, but its C++ (1.9 MB for the default training) took gcc minutes.
 
-    Per device it takes: the online pair ``x (A, 1, D_in)`` (standardised), ``target
-    (A, 1, D_out)`` (standardised) and ``state``; the replay ring and its stream's next draw
-    (:func:`_draw`); the weights and Adam's moments, updated in place; and Adam's step sizes
-    and bias corrections for each of its ``1 + U`` updates.
+    Per device and update it takes: the pair ``x (A, B, D_in)``, ``target (A, B, D_out)``
+    (standardised) and ``state`` (the online update's), or the replay ring and drawn rows
+    ``(A, B)``; the weights and Adam's moments, updated in place; Adam's step size and bias
+    correction of the update (:func:`_device_args`).
     """
 
     def __init__(self, predictors: Devices) -> None:
         self.predictors = predictors
         self.hyper = [_hyper(p) for p in predictors]  # constants of the graph, read once
-        self.compiled = _compile(self._train, predictors.m.device)
+        self.updates = [p.replay_updates if replays(p) else 0 for p in predictors]
+        # each update's index as a tensor: a Python int would be a guard, and a graph each
+        self.indices = [torch.tensor(u, device=predictors.m.device) for u in range(1 + max(self.updates))]
+        self.online = _compile(self._online, predictors.m.device)
+        self.replay = _compile(self._replay, predictors.m.device)
 
-    def _train(self, devices: list[dict[str, Any]]) -> None:
+    def _online(self, devices: list[dict[str, Any]]) -> list[list[Tensor]]:
+        """The online updates; returns each device's replay rows, one ``(A, B)`` per update."""
+        rows = []
         for p, hyper, args in zip(self.predictors, self.hyper, devices, strict=True):
-            _train_device(p, hyper, **args)
+            batch = (args["x"], args["target"], args["state"])
+            _update(p, hyper, batch, args, self.indices[0])
+            drawn = [] if args["draw"] is None else _rows(p, *args["draw"]).unbind(1)
+            rows.append([r.clone() for r in drawn])  # contiguous, so every update's graph is the same
+        return rows
+
+    def _replay(
+        self, active: tuple[int, ...], devices: list[dict[str, Any]], rows: list[Tensor], update: Tensor
+    ) -> None:
+        """Replay update ``update`` of the devices ``active`` (those with that many)."""
+        for d, row in zip(active, rows, strict=True):
+            p, args = self.predictors[d], devices[d]
+            _update(p, self.hyper[d], draws(p, row[:, None], args["memory"])[0], args, update)
 
     def warm(self) -> None:
-        """Compiles the graph on placeholders of the run's shapes (nothing of the run changes)."""
-        self.compiled([_placeholders(p) for p in self.predictors])
+        """Compiles the graphs on placeholders of the run's shapes (nothing of the run changes)."""
+        self(list(map(_placeholders, self.predictors)))
 
     def __call__(self, devices: list[dict[str, Any]]) -> None:
-        self.compiled(devices)
+        rows = self.online(devices)
+        for update in range(max(self.updates)):
+            active = tuple(d for d, count in enumerate(self.updates) if update < count)
+            self.replay(active, devices, [rows[d][update] for d in active], self.indices[update + 1])
 
     @staticmethod
     def args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State) -> dict:
         """The arguments for device ``p`` this step (its optimizer's state made and its step
         counts advanced, as ``torch.optim.Adam.step`` would; its replay stream advanced)."""
         return _device_args(p, x, target, state)
+
+
+def _update(p: NeuralPredictor, hyper: tuple[float, ...], batch: tuple, args: dict, update: Tensor) -> None:
+    """Update ``update`` (0: the online one) of device ``p`` on ``batch``: forward, hand
+    gradient, clip, Adam(W)."""
+    weights = dict(zip(p.params, args["params"], strict=True))
+    inputs, targets, before = batch
+    grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
+    _adam(
+        hyper,
+        args["params"],
+        grads,
+        args["avgs"],
+        args["squares"],
+        args["sizes"][update],
+        args["roots"][update],
+    )
 
 
 def _hyper(p: NeuralPredictor) -> tuple[float, float, float, float, float]:
@@ -165,30 +206,6 @@ def _placeholders(p: NeuralPredictor) -> dict:
         "sizes": torch.zeros(updates, device=p.device),
         "roots": torch.ones(updates, device=p.device),
     }
-
-
-def _train_device(
-    p: NeuralPredictor,
-    hyper: tuple[float, ...],
-    x: Tensor,
-    target: Tensor,
-    state: State,
-    memory: Tensor | None,
-    draw: tuple[Tensor, Tensor, Tensor] | None,
-    params: list[Tensor],
-    avgs: list[Tensor],
-    squares: list[Tensor],
-    sizes: Tensor,
-    roots: Tensor,
-) -> None:
-    """One device's ``1 + U`` updates (:func:`selfdev_torch.fast.neural.learn`'s, in order)."""
-    weights = dict(zip(p.params, params, strict=True))
-    batches = [(x, target, state)]
-    if memory is not None and draw is not None:
-        batches += draws(p, _rows(p, *draw), memory)
-    for update, (inputs, targets, before) in enumerate(batches):
-        grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
-        _adam(hyper, params, grads, avgs, squares, sizes[update], roots[update])
 
 
 def _draw(p: NeuralPredictor) -> tuple[Tensor, Tensor, Tensor]:

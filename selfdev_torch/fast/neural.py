@@ -205,7 +205,7 @@ def draws(p: NeuralPredictor, rows: Tensor, memory: Tensor | None = None) -> lis
     batch = (p.memory if memory is None else memory)[agent, rows]  # (A, U, B, F)
     x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
     state = _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))
-    states: list[Any] = [None] * p.replay_updates
+    states: list[Any] = [None] * rows.shape[1]
     if isinstance(state, tuple):  # an LSTM's (h, c)
         states = list(zip(*(part.unbind(1) for part in state if isinstance(part, Tensor)), strict=True))
     elif isinstance(state, Tensor):
