@@ -95,7 +95,7 @@ class CompiledTraining:
         self.hyper = [_hyper(p) for p in predictors]  # constants of the graph, read once
         self.updates = [p.replay_updates if replays(p) else 0 for p in predictors]
         # each update's index as a tensor: a Python int would be a guard, and a graph each
-        self.indices = [torch.tensor(u, device=predictors.m.device) for u in range(1 + max(self.updates))]
+        self.indices = [torch.tensor([u], device=predictors.m.device) for u in range(1 + max(self.updates))]
         self.online = _compile(self._online, predictors.m.device)
         self.replay = _compile(self._replay, predictors.m.device)
 
@@ -146,8 +146,8 @@ def _update(p: NeuralPredictor, hyper: tuple[float, ...], batch: tuple, args: di
         grads,
         args["avgs"],
         args["squares"],
-        args["sizes"][update],
-        args["roots"][update],
+        args["sizes"].index_select(0, update)[0],  # (not [update]: data-dependent in a graph)
+        args["roots"].index_select(0, update)[0],
     )
 
 
@@ -190,7 +190,8 @@ def _device_args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State) ->
 def _placeholders(p: NeuralPredictor) -> dict:
     """:func:`device_args` of the run's shapes, on copies: what :meth:`CompiledTraining.warm` reads."""
     agents, replayed = p.agents, replays(p)
-    draw = (p.rng._key.clone(), torch.zeros((), dtype=torch.int64), torch.ones((), dtype=torch.int64))
+    zero = torch.zeros((), dtype=torch.int64, device=p.device)
+    draw = (p.rng._key.clone(), zero, zero + 1)
     width = p.in_dim + p.out_dim + sum(part.shape[-1] for part in _parts(p.initial_state(1)))
     params = [w.detach().clone().requires_grad_(w.requires_grad) for w in p.params.values()]
     updates = 1 + (p.replay_updates if replayed else 0)
@@ -212,18 +213,18 @@ def _draw(p: NeuralPredictor) -> tuple[Tensor, Tensor, Tensor]:
     """What :func:`_rows` needs of the replay stream's next draw: its key, the hash of its
     counter (which advances here) and the pairs kept: :meth:`AgentRNG.bits`' Python half."""
     rng = p.rng
-    salt = torch.tensor(_mix32_int(rng._counter), dtype=torch.int64)
+    salt = torch.tensor(_mix32_int(rng._counter), dtype=torch.int64, device=p.device)
     rng._counter += 1
-    return rng._key, salt, torch.tensor(min(p.seen + 1, p.replay), dtype=torch.int64)
+    return rng._key, salt, torch.tensor(min(p.seen + 1, p.replay), dtype=torch.int64, device=p.device)
 
 
 def _rows(p: NeuralPredictor, key: Tensor, salt: Tensor, kept: Tensor) -> Tensor:
     """The replay's drawn rows ``(A, U, B)``: :meth:`AgentRNG.bits` ``% kept``, in the graph
     (integer hashing: the same numbers as the eager draw)."""
     index = torch.arange(p.replay_updates * p.replay_batch, device=key.device, dtype=torch.int64)
-    draw = _mix32(key ^ salt.to(key.device))
+    draw = _mix32(key ^ salt)
     bits = _mix32(_mix32(draw[:, None] ^ index[None, :]) ^ key[:, None])
-    return bits.reshape(p.agents, p.replay_updates, p.replay_batch) % kept.to(key.device)
+    return bits.reshape(p.agents, p.replay_updates, p.replay_batch) % kept
 
 
 def _adam(
