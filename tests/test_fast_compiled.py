@@ -20,7 +20,7 @@ from test_fast_neural import ELMAN, PLAIN, _cfg  # tests/test_fast_neural.py
 
 from selfdev_torch import fast, robustness
 from selfdev_torch.analysis import Scene
-from selfdev_torch.fast import compiled
+from selfdev_torch.fast import compiled, dispatch
 from selfdev_torch.fast.dispatch import simulation_for
 from selfdev_torch.fast.neural import FastNeuralSimulation
 from selfdev_torch.outputs import Recorder
@@ -99,12 +99,16 @@ def test_the_compiled_training_is_the_eager_training_run_uncompiled(name):
     close(eager["agent"]["predictors"], fused["agent"]["predictors"], "predictors", 1e-5)
 
 
-def test_compile_true_names_its_step(make_cfg):
-    cfg = make_cfg(*ELMAN, agents=1)
-    cfg.compile = "true"
+@pytest.mark.parametrize(
+    ("value", "steps", "kind"),
+    [("true", 100, "compiled"), ("auto", 100, "fast"), ("auto", dispatch.COMPILE_FROM_STEPS, "compiled")],
+)
+def test_compile_auto_compiles_only_runs_long_enough_to_repay_it(make_cfg, value, steps, kind):
+    cfg = make_cfg(*ELMAN, agents=1, steps=steps)
+    cfg.compile = value
     agent, env, _ = build(cfg)
     simulation = simulation_for(cfg, agent, env)
-    assert type(simulation) is FastNeuralSimulation and simulation.step_kind == "compiled"
+    assert type(simulation) is FastNeuralSimulation and simulation.step_kind == kind
 
 
 # ---- compiled (slow: each configuration compiles, minutes cold, seconds from the cache) ----
