@@ -166,14 +166,18 @@ def _figures(compile_value: str, agents: int, steps: int, seed: int) -> robustne
 
 @pytest.mark.slow
 def test_compiled_behaviour_over_16_seeds_is_the_eager_behaviour():
-    """(b): light_stability with Elman devices, 16 agents: each check's pass count, and the mean
-    of each per-agent figure, lie in the other's 95% interval band (they overlap)."""
+    """(b): light_stability with Elman devices, 16 agents, 1,500 steps: each check's pass count's
+    95% interval and each per-agent figure's mean's overlap between eager and compiled (the
+    closed loops part: agents take other near-tied candidates, and their figures differ)."""
     eager, fused = (_figures(value, 16, 1500, 900) for value in ("auto", "true"))
     for a, b in zip(eager.checks, fused.checks, strict=True):
         low_a, high_a = wilson_interval(int(a.passed.sum()), 16)
         low_b, high_b = wilson_interval(int(b.passed.sum()), 16)
         assert low_a <= high_b and low_b <= high_a, a.key
     for key, values in eager.per_agent.items():
-        figures = (np.asarray(v, float) for v in (values, fused.per_agent[key]))
-        (low_a, high_a), (low_b, high_b) = (mean_ci(v) for v in figures)
-        assert low_a <= high_b and low_b <= high_a, key
+        if key.startswith("light_"):  # the steps of each loss and regain: lists, counted by the checks
+            continue
+        (mean_a, half_a), (mean_b, half_b) = (
+            mean_ci(np.asarray(v, float)) for v in (values, fused.per_agent[key])
+        )
+        assert abs(mean_a - mean_b) <= half_a + half_b, key
