@@ -20,11 +20,13 @@ seed: 0              # seed of agent 0
 device: cpu          # cpu, cuda or cuda:<index>
 compile: auto        # auto/true: the fast step where the run's parts allow it (selfdev_torch/fast; else the
                      # run is eager and metrics.json's `step` says why); false: the eager step, the reference.
-                     # true also compiles the neural step (torch.compile; README "Speed"); auto compiles it
-                     # only for runs of 50,000 steps or more (fast/dispatch.py COMPILE_FROM_STEPS): compiling
-                     # took 144 s with an empty cache (busy 2 cores) and saves about 10 ms a step (1 agent,
-                     # default Elman training, 60 against 160 steps/s), so shorter runs stay on the exact
-                     # uncompiled fast step, bit for bit the eager one
+                     # true also compiles the neural step (torch.compile; README "Speed"). auto compiles it
+                     # only for one agent and 50,000 steps or more (fast/dispatch.py COMPILE_FROM_STEPS).
+                     # Measured (Elman, default training, 2 busy cores): compiling took 91 s with an empty
+                     # cache, 6 s from it; one agent ran 310 against 161 steps/s (3 ms a step saved, so
+                     # 30,000 steps repay an empty cache); 1,024 agents 1,405 against 1,222 agent-steps/s
+                     # with default training and slower with the plain one (7,511 against 9,535). Other
+                     # runs stay on the exact uncompiled fast step, bit for bit the eager one
 threads: 1           # torch CPU threads, a ceiling: the loop uses one while more would be slower (README
                      # "Speed"); the per-step tensors are small, so 1 is fastest up to a few hundred agents
                      # (null: torch's default)

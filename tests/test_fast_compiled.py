@@ -29,6 +29,7 @@ from selfdev_torch.stats import mean_ci, wilson_interval
 
 pytestmark = pytest.mark.usefixtures("one_thread_module")
 
+LONG = dispatch.COMPILE_FROM_STEPS
 SHORT = [*ELMAN, "predictor.warmup=15", "predictor.replay_batch=16"]
 
 
@@ -100,11 +101,16 @@ def test_the_compiled_training_is_the_eager_training_run_uncompiled(name):
 
 
 @pytest.mark.parametrize(
-    ("value", "steps", "kind"),
-    [("true", 100, "compiled"), ("auto", 100, "fast"), ("auto", dispatch.COMPILE_FROM_STEPS, "compiled")],
+    ("value", "steps", "agents", "kind"),
+    [
+        ("true", 100, 2, "compiled"),
+        ("auto", 100, 1, "fast"),
+        ("auto", LONG, 1, "compiled"),
+        ("auto", LONG, 2, "fast"),
+    ],
 )
-def test_compile_auto_compiles_only_runs_long_enough_to_repay_it(make_cfg, value, steps, kind):
-    cfg = make_cfg(*ELMAN, agents=1, steps=steps)
+def test_compile_auto_compiles_only_runs_long_enough_to_repay_it(make_cfg, value, steps, agents, kind):
+    cfg = make_cfg(*ELMAN, agents=agents, steps=steps)
     cfg.compile = value
     agent, env, _ = build(cfg)
     simulation = simulation_for(cfg, agent, env)

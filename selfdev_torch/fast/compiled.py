@@ -3,9 +3,10 @@
 - :class:`CompiledRollout`: the anticipation over candidates × horizon (eq 15,
   :meth:`Actuation.anticipate` itself, traced), with the warm-up's tie as a tensor so that one
   graph serves the whole run.
-- :class:`CompiledTraining`: the three devices' training of a step (eq 12-14, bptt = 1): the
-  online update and the ``replay_updates`` replay updates, each a forward, the hand gradient
-  of :mod:`selfdev_torch.fast.neural` and one Adam(W) update, unrolled into one graph. Its
+- :class:`CompiledTraining`: the three devices' training of a step (eq 12-14, bptt = 1): a
+  graph for the online updates (and the replay draws), then a graph for one replay update,
+  called ``replay_updates`` times; each update a forward, the hand gradient of
+  :mod:`selfdev_torch.fast.neural` and one Adam(W) update, the devices in lockstep. Its
   arguments are explicit tensors, so a first call on placeholders compiles it in the first
   step (``compile_s``), before Πm has its first pair.
 

@@ -22,7 +22,7 @@ def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
     if reason is None and kind(agent) == "neural":
         from selfdev_torch.fast.neural import FastNeuralSimulation
 
-        return FastNeuralSimulation(agent, env, compiled=compiles(mode, cfg.steps))
+        return FastNeuralSimulation(agent, env, compiled=compiles(mode, cfg.steps, agent.agents))
     if reason is None:
         from selfdev_torch.fast.prototype import FastSimulation
 
@@ -36,14 +36,15 @@ def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
     return simulation
 
 
-# compile=auto compiles the neural step from this many steps on (conf/config.yaml says why)
+# compile=auto compiles the neural step of one agent from this many steps on (conf/config.yaml says why)
 COMPILE_FROM_STEPS = 50_000
 
 
-def compiles(mode: str, steps: int) -> bool:
-    """Whether the neural fast step runs compiled: ``compile=true``, or ``auto`` on a run long
-    enough to repay compiling with an empty cache (:data:`COMPILE_FROM_STEPS`)."""
-    return mode == "true" or (mode == "auto" and steps >= COMPILE_FROM_STEPS)
+def compiles(mode: str, steps: int, agents: int) -> bool:
+    """Whether the neural fast step runs compiled: ``compile=true``, or ``auto`` on a one-agent
+    run long enough to repay compiling with an empty cache (:data:`COMPILE_FROM_STEPS`); with
+    1,024 agents the compiled step measured no faster."""
+    return mode == "true" or (mode == "auto" and agents == 1 and steps >= COMPILE_FROM_STEPS)
 
 
 def agent_steps_per_s(agents: int, steps: int, seconds: float, first_step_s: float | None) -> float:

@@ -20,6 +20,9 @@ Everything else (generation, rollout, selection, motivation, standardisation, th
 and its draws) is the predictors' and the agent's own code, and the weights, optimizer moments
 and statistics are the predictors' own tensors, updated in place: checkpoints and outputs are
 those of the eager run (tests/test_fast_neural.py measures how close).
+
+With ``compile=true`` the rollout and the updates run as compiled graphs instead
+(:mod:`selfdev_torch.fast.compiled`), the same arithmetic within float32 rounding.
 """
 
 from __future__ import annotations
