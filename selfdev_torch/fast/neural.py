@@ -20,14 +20,19 @@ Everything else (generation, rollout, selection, motivation, standardisation, th
 and its draws) is the predictors' and the agent's own code, and the weights, optimizer moments
 and statistics are the predictors' own tensors, updated in place: checkpoints and outputs are
 those of the eager run (tests/test_fast_neural.py measures how close).
+
+With ``compile=true`` the rollout and the updates run as compiled graphs instead
+(:mod:`selfdev_torch.fast.compiled`), the same arithmetic within float32 rounding.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
+from selfdev_torch.agent import Agent
+from selfdev_torch.envs.base import Environment
 from selfdev_torch.predictors.base import detach_state, mean_abs_error, per_candidate, squeeze_state
 from selfdev_torch.predictors.neural import (
     MLP,
@@ -42,7 +47,12 @@ from selfdev_torch.predictors.recurrent import GRU, LSTM, Elman
 from selfdev_torch.run import Simulation
 from selfdev_torch.types import State, Tensor
 
+if TYPE_CHECKING:
+    from selfdev_torch.fast.compiled import CompiledTraining
+
 Grads = list[Tensor]
+Weights = dict[str, Tensor]
+Pairs = tuple[Tensor, Tensor, State]  # standardised inputs (A, B, D_in), targets (A, B, D_out), states
 Observed = tuple[Tensor, Tensor, Tensor, Tensor | None]  # Motiv(t+1), the errors of Πs, Πmotiv, Πm
 
 
@@ -50,6 +60,16 @@ class FastNeuralSimulation(Simulation):
     """:class:`Simulation` whose step trains the three neural devices by hand (module doc)."""
 
     step_kind = "fast"
+
+    def __init__(self, agent: Agent, env: Environment, compiled: bool = False) -> None:
+        super().__init__(agent, env)
+        self.training = None
+        if compiled:  # compile=true: the rollout and the training under torch.compile (fast/compiled.py)
+            from selfdev_torch.fast.compiled import CompiledRollout, CompiledTraining
+
+            self.step_kind = "compiled"
+            agent.actuation.anticipate = CompiledRollout(agent.actuation, agent.predictors)  # type: ignore[method-assign]
+            self.training = CompiledTraining(agent.predictors)
 
     def step(self) -> dict[str, Tensor]:
         with torch.no_grad():
@@ -87,7 +107,7 @@ class FastNeuralSimulation(Simulation):
             pairs.insert(0, Pair(pm, *pending_m))
         error_m = pairs[0].error() if pending_m is not None else None
         error_motiv = pair_motiv.error()
-        learn(pairs)
+        learn(pairs, self.training)
         a.states = a.states._replace(s=pair_s.state, motiv=pair_motiv.state)
         if pending_m is not None:
             a.states = a.states._replace(m=pairs[0].state)
@@ -117,26 +137,37 @@ class Pair:
         return mean_abs_error(prediction[:, 0], self.target)
 
 
-def learn(pairs: list[Pair]) -> None:
+def learn(pairs: list[Pair], training: CompiledTraining | None = None) -> None:
     """:meth:`NeuralPredictor.learn` (bptt = 1) of every pair: one update on the pair, then
-    ``replay_updates`` on pairs drawn from the ring, the devices' updates made in lockstep."""
+    ``replay_updates`` on pairs drawn from the ring, the devices' updates made in lockstep;
+    with ``training`` (``compile=true``), all of them in its one compiled graph (compiled on
+    the first step, which is eager: Πm has no pair yet)."""
     for pair in pairs:
         p = pair.predictor
         p._inputs.append(pair.x[:, None].clone())
         p._states.append(pair.before)
         p.stats["x"].add(pair.x)
         p.stats["y"].add(pair.target)
-    adam(
-        [
-            (pair, clipped(pair.predictor, pair.cache, _targets(pair.predictor, pair.target[:, None])))
-            for pair in pairs
-        ]
-    )
-    batches = []
+    targets = [_targets(pair.predictor, pair.target[:, None]) for pair in pairs]
     for pair in pairs:
-        p = pair.predictor
-        p._remember(pair.x, pair.target, pair.before)
-        batches.append(_draws(p) if p.replay > 0 and p.replay_updates > 0 else [])
+        pair.predictor._remember(pair.x, pair.target, pair.before)
+    if training is not None and len(pairs) == len(training.predictors):
+        args = zip(pairs, targets, strict=True)
+        training([training.args(pair.predictor, pair.cache[1], t, pair.before) for pair, t in args])
+    else:
+        if training is not None:
+            training.warm()
+        _learn_eager(pairs, targets)
+    for pair in pairs:
+        pair.predictor.seen += 1
+        if pair.predictor.context == "refreshed" and pair.state is not None:
+            pair.refresh()
+
+
+def _learn_eager(pairs: list[Pair], targets: list[Tensor]) -> None:
+    """:func:`learn`'s updates as eager ops, bit for bit the eager step's."""
+    adam([(pair, clipped(pair.predictor, pair.cache, t)) for pair, t in zip(pairs, targets, strict=True)])
+    batches = [draws(p, _rows(p)) if replays(p) else [] for p in (pair.predictor for pair in pairs)]
     for update in range(max(len(b) for b in batches)):
         step = []
         for pair, drawn in zip(pairs, batches, strict=True):
@@ -145,16 +176,12 @@ def learn(pairs: list[Pair]) -> None:
                 cache = forward(pair.predictor, x, state)
                 step.append((pair, clipped(pair.predictor, cache, target)))
         adam(step)
-    for pair in pairs:
-        pair.predictor.seen += 1
-        if pair.predictor.context == "refreshed" and pair.state is not None:
-            pair.refresh()
 
 
-def clipped(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Grads:
+def clipped(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor, w: Weights | None = None) -> Grads:
     """:func:`gradients`, each agent's scaled down to norm ``p.clip`` where longer
     (:meth:`NeuralPredictor._clip`'s ops, in the same order)."""
-    grads = gradients(p, cache, target)
+    grads = gradients(p, cache, target, w)
     if p.clip > 0.0:
         scale = clip_scale(grads, p.clip)
         for g in grads:
@@ -162,17 +189,26 @@ def clipped(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Grads
     return grads
 
 
-def _draws(p: NeuralPredictor) -> list[tuple[Tensor, Tensor, State]]:
-    """The replay batches of :meth:`NeuralPredictor._replay`, inputs and targets standardised:
-    the same draws from the same stream, gathered from the ring and standardised at once (the
-    statistics do not change during the replay)."""
+def replays(p: NeuralPredictor) -> bool:
+    """Whether ``p`` makes replay updates."""
+    return p.replay > 0 and p.replay_updates > 0
+
+
+def _rows(p: NeuralPredictor) -> Tensor:
+    """The rows of the ring :meth:`NeuralPredictor._replay` draws, ``(A, U, B)``, from its stream."""
     kept = min(p.seen + 1, p.replay)
-    draws = p.rng.bits((p.replay_updates, p.replay_batch)) % kept  # (A, U, B)
+    return p.rng.bits((p.replay_updates, p.replay_batch)) % kept
+
+
+def draws(p: NeuralPredictor, rows: Tensor, memory: Tensor | None = None) -> list[Pairs]:
+    """The replay batches of :meth:`NeuralPredictor._replay` at ``rows (A, U, B)`` of the ring
+    (``memory``, default ``p.memory``), inputs and targets standardised: gathered from the ring
+    and standardised at once (the statistics do not change during the replay)."""
     agent = torch.arange(p.agents, device=p.device)[:, None, None]
-    batch = p.memory[agent, draws]  # (A, U, B, F)
+    batch = (p.memory if memory is None else memory)[agent, rows]  # (A, U, B, F)
     x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
     state = _from_parts(batch[..., p.in_dim + p.out_dim :], p.initial_state(1))
-    states: list[Any] = [None] * p.replay_updates
+    states: list[Any] = [None] * rows.shape[1]
     if isinstance(state, tuple):  # an LSTM's (h, c)
         states = list(zip(*(part.unbind(1) for part in state if isinstance(part, Tensor)), strict=True))
     elif isinstance(state, Tensor):
@@ -201,14 +237,15 @@ def _scale(moments: RunningMoments, value: Tensor) -> Tensor:
     return (value - moments.mean.view(shape)) / moments.std.view(shape)
 
 
-def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Any, ...]:
+def forward(p: NeuralPredictor, x: Tensor, state: State, w: Weights | None = None) -> tuple[Any, ...]:
     """The eager ``cell`` of standardised ``x (A, B, D_in)``, keeping what the gradient needs:
-    ``(y, inputs, ..., state)``: a recurrent network's last item is its new state."""
-    w = p.params
+    ``(y, inputs, ..., state)``: a recurrent network's last item is its new state. ``w``: the
+    weights by name (default ``p.params``; the compiled step passes its own)."""
+    w = p.params if w is None else w
     if isinstance(p, GRU):
-        return _gru_forward(p, x, state)
+        return _gru_forward(w, x, state)
     if isinstance(p, LSTM):
-        return _lstm_forward(p, x, state)
+        return _lstm_forward(w, x, state)
     if isinstance(p, Elman):
         h0 = per_candidate(state, x.shape[1])
         h = torch.tanh(linear(x, w["weight_ih"], w["bias_ih"]) + linear(h0, w["weight_hh"], w["bias_hh"]))
@@ -220,7 +257,7 @@ def forward(p: NeuralPredictor, x: Tensor, state: State) -> tuple[Any, ...]:
     return linear(activations[-1], w["weight_out"], w["bias_out"]), *activations
 
 
-def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Grads:
+def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor, w: Weights | None = None) -> Grads:
     """The gradient of :meth:`NeuralPredictor._step`'s loss, ``½·mean((y − target)²)`` over pairs
     and features (``target`` standardised), for each weight in ``p.params``' order, as autograd
     computes it.
@@ -231,31 +268,30 @@ def gradients(p: NeuralPredictor, cache: tuple[Any, ...], target: Tensor) -> Gra
     """
     y = cache[0]
     dy = (y - target) * (1.0 / (y.shape[1] * y.shape[2]))
-    w = p.params
+    w = p.params if w is None else w
     if isinstance(p, GRU):
-        return _gru_gradients(p, cache, dy)
+        return _gru_gradients(w, cache, dy)
     if isinstance(p, LSTM):
-        return _lstm_gradients(p, cache, dy)
+        return _lstm_gradients(w, cache, dy)
     if isinstance(p, Elman):
         _, x, h0, h = cache
-        dpre = torch.ops.aten.tanh_backward(dy.bmm(w["weight_out"]), h)
+        dpre = torch.ops.aten.tanh_backward(_bmm(dy, w["weight_out"]), h)
         g_ih, g_hh, g_out = _weight(x, dpre), _weight(h0, dpre), _weight(h, dy)
         return [g_ih, g_hh, dpre.sum(1), dpre.sum(1), g_out, dy.sum(1)]
     assert isinstance(p, MLP)
     activations = cache[1:]
     grads = {"weight_out": _weight(activations[-1], dy), "bias_out": dy.sum(1)}
-    delta = dy.bmm(w["weight_out"])
+    delta = _bmm(dy, w["weight_out"])
     for i in reversed(range(p.layers)):
         delta = torch.ops.aten.tanh_backward(delta, activations[i + 1])
         grads[f"weight_{i}"], grads[f"bias_{i}"] = _weight(activations[i], delta), delta.sum(1)
         if i > 0:
-            delta = delta.bmm(w[f"weight_{i}"])
+            delta = _bmm(delta, w[f"weight_{i}"])
     return [grads[name] for name in w]
 
 
-def _gru_forward(p: GRU, x: Tensor, state: State) -> tuple[Any, ...]:
+def _gru_forward(w: Weights, x: Tensor, state: State) -> tuple[Any, ...]:
     """:meth:`GRU.recur` and the readout, the same ops, keeping what :func:`_gru_gradients` needs."""
-    w = p.params
     h0 = per_candidate(state, x.shape[1])
     gi, gh = linear(x, w["weight_ih"], w["bias_ih"]), linear(h0, w["weight_hh"], w["bias_hh"])
     i_r, i_z, i_n = gi.chunk(3, -1)
@@ -268,12 +304,11 @@ def _gru_forward(p: GRU, x: Tensor, state: State) -> tuple[Any, ...]:
     return linear(h, w["weight_out"], w["bias_out"]), x, h0, (t_r, t_z, r, keep, n, h_n), h
 
 
-def _gru_gradients(p: GRU, cache: tuple[Any, ...], dy: Tensor) -> Grads:
+def _gru_gradients(w: Weights, cache: tuple[Any, ...], dy: Tensor) -> Grads:
     """The GRU's backward as autograd runs it (``sigmoid(u) = ½ + ½·tanh(½u)``, chunks joined by
     ``cat``; a gradient reaching a tensor along two paths is their sum, which commutes)."""
-    w = p.params
     _, x, h0, (t_r, t_z, r, keep, n, h_n), h = cache
-    dh = dy.bmm(w["weight_out"])
+    dh = _bmm(dy, w["weight_out"])
     dz = (dh * n).neg() + dh * h0
     dpre_n = torch.ops.aten.tanh_backward(dh * keep, n)
     du_r = torch.ops.aten.tanh_backward((dpre_n * h_n) * 0.5, t_r) * 0.5
@@ -283,10 +318,9 @@ def _gru_gradients(p: GRU, cache: tuple[Any, ...], dy: Tensor) -> Grads:
     return [_weight(x, dgi), _weight(h0, dgh), dgi.sum(1), dgh.sum(1), _weight(h, dy), dy.sum(1)]
 
 
-def _lstm_forward(p: LSTM, x: Tensor, state: State) -> tuple[Any, ...]:
+def _lstm_forward(w: Weights, x: Tensor, state: State) -> tuple[Any, ...]:
     """:meth:`LSTM.recur` and the readout, the same ops, keeping what :func:`_lstm_gradients` needs."""
     assert isinstance(state, tuple)
-    w = p.params
     h0, c0 = (per_candidate(s, x.shape[1]) for s in state)
     gi, gh = linear(x, w["weight_ih"], w["bias_ih"]), linear(h0, w["weight_hh"], w["bias_hh"])
     i, f, g, o = (gi + gh).chunk(4, -1)
@@ -300,12 +334,11 @@ def _lstm_forward(p: LSTM, x: Tensor, state: State) -> tuple[Any, ...]:
     return linear(h, w["weight_out"], w["bias_out"]), x, h0, saved, h, (h, c)
 
 
-def _lstm_gradients(p: LSTM, cache: tuple[Any, ...], dy: Tensor) -> Grads:
+def _lstm_gradients(w: Weights, cache: tuple[Any, ...], dy: Tensor) -> Grads:
     """The LSTM's backward as autograd runs it (the output reads ``h``; ``c`` reaches the loss
     only through ``h``)."""
-    w = p.params
     _, x, h0, (c0, t_i, t_f, t_o, s_i, s_o, t_g, t_c), h, _ = cache
-    dh = dy.bmm(w["weight_out"])
+    dh = _bmm(dy, w["weight_out"])
     dc = torch.ops.aten.tanh_backward(dh * s_o, t_c)
     d_o = torch.ops.aten.tanh_backward((dh * t_c) * 0.5, t_o) * 0.5
     d_f = torch.ops.aten.tanh_backward((dc * c0) * 0.5, t_f) * 0.5
@@ -318,7 +351,17 @@ def _lstm_gradients(p: LSTM, cache: tuple[Any, ...], dy: Tensor) -> Grads:
 
 def _weight(x: Tensor, delta: Tensor) -> Tensor:
     """``∂W`` of ``linear(x, W, b)`` for the upstream ``delta``: ``baddbmm``'s ``batch2`` gradient."""
+    if torch.compiler.is_compiling():  # see _bmm
+        return (delta[..., :, None] * x[..., None, :]).sum(1)
     return x.transpose(1, 2).bmm(delta).transpose(1, 2)
+
+
+def _bmm(a: Tensor, b: Tensor) -> Tensor:
+    """``a (A, N, K) @ b (A, K, M)``; compiled (``compile=true``), a product and sum that inductor
+    fuses into its own loops instead of a ``bmm`` call per use (the calls dominated at 1 agent)."""
+    if torch.compiler.is_compiling():
+        return (a[..., :, :, None] * b[:, None]).sum(-2)
+    return a.bmm(b)
 
 
 def adam(step: list[tuple[Pair, Grads]]) -> None:
