@@ -79,6 +79,7 @@ class Actuation:
     """
 
     WARMUP_MOVES = ("random", "mirrored")
+    NEAR_LIMITS = ("clip", "spread")
 
     def __init__(
         self,
@@ -89,6 +90,7 @@ class Actuation:
         tie_tolerance: float = 1e-6,
         reachable: bool = True,
         warmup_moves: str = "random",
+        near_limits: str = "clip",
         *,
         reward: Reward,
     ) -> None:
@@ -99,6 +101,7 @@ class Actuation:
         self.tie_tolerance = checks.number("tie_tolerance", tie_tolerance, 0.0)
         self.reachable = checks.boolean("reachable", reachable)
         self.warmup_moves = checks.choice("warmup_moves", warmup_moves, self.WARMUP_MOVES)
+        self.near_limits = checks.choice("near_limits", near_limits, self.NEAR_LIMITS)
         self.reward = reward  # eq 11, shared with the motivation that computes the variables
 
     def mirrors(self, warmup_step: int | None) -> bool:
@@ -126,13 +129,22 @@ class Actuation:
         if back is not None:
             return back, self.anticipate(back[:, None], sensory, motiv, predictors, states)[:, 0]
         commands = self.generator.generate(sensory.shape[0], rng)  # (A, N, 2)
-        copies = None
-        if self.reachable and bounds is not None:
-            commands, copies = clip_to_reach(commands, *bounds)
+        commands, copies = self.within_reach(commands, bounds)
         returns = self.anticipate(commands, sensory, motiv, predictors, states)
         choice = self.select(returns, rng, copies)
         agent = torch.arange(sensory.shape[0], device=sensory.device)
         return commands[agent, choice], returns[agent, choice]
+
+    def within_reach(
+        self, commands: Tensor, bounds: tuple[Tensor, Tensor] | None
+    ) -> tuple[Tensor, Tensor | None]:
+        """The candidates ``(A, N, 2)`` made reachable (``reachable``, ``near_limits``) and which
+        repeat an earlier one ``(A, N)`` (``None``: none can)."""
+        if not self.reachable or bounds is None:
+            return commands, None
+        if self.near_limits == "spread":
+            return spread_over_reach(commands, *bounds), None
+        return clip_to_reach(commands, *bounds)
 
     def anticipate(
         self,
@@ -340,6 +352,15 @@ def clip_to_reach(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, 
     n = clipped.shape[1]
     earlier = torch.ones(n, n, dtype=torch.bool, device=clipped.device).tril(-1)
     return clipped, (same & earlier).any(-1)
+
+
+def spread_over_reach(commands: Tensor, low: Tensor, high: Tensor) -> Tensor:
+    """Candidates ``(A, N, 2)`` over the motor range ``[0, 1]`` mapped linearly onto the part of
+    it the head can still reach, ``[max(low, 0), min(high, 1)]`` per axis (``low``, ``high``
+    ``(A, 2)``): away from the limits they are unchanged; near one, the grid is squeezed into
+    the moves that stay within it, so no two candidates are the same command."""
+    lo, hi = low.clamp_min(0.0)[:, None], high.clamp_max(1.0)[:, None]
+    return lo + commands * (hi - lo)
 
 
 def _predict(predictor: Predictor, x: Tensor, state: State) -> tuple[Tensor, State]:

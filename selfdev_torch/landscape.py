@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from selfdev_torch.actuation import clip_to_reach
 from selfdev_torch.analysis import Scene
 from selfdev_torch.config import compose_config
 from selfdev_torch.diagnostics import predicted_rewards, true_rewards
@@ -72,7 +71,7 @@ def _landscape(agent: Any, env: Any, step: int, radius: float, scene: Scene) -> 
     actuation = agent.actuation
     commands = actuation.generator.generate(1, agent.rng)
     if actuation.reachable:
-        commands, _ = clip_to_reach(commands, *agent.normalisation.reach(agent.s))
+        commands, _ = actuation.within_reach(commands, agent.normalisation.reach(agent.s))
     predicted = predicted_rewards(agent, agent.predictors, agent.states, commands)[0]
     true = true_rewards(agent, env, commands)[0].cpu().numpy()
     in_units = agent.normalisation.motor_units(commands[0])

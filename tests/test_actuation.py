@@ -348,6 +348,34 @@ def test_clipping_to_the_reach_collapses_pushes_into_one_candidate():
     assert copies.sum() == 3 and len(torch.unique(clipped[0][~copies[0]], dim=0)) == 6
 
 
+def test_spreading_over_the_reach_squeezes_the_grid_into_the_moves_left():
+    from selfdev_torch.actuation import spread_over_reach
+
+    grid = GridCandidates(9).generate(2, rng_for(2))  # pan, tilt in {0, 0.5, 1}
+    # agent 0 far from the limits (bounds beyond the motor range): the grid as it is; agent 1 at
+    # the +pan limit (no pan move above 0.5) and one third of a command from the -tilt limit
+    low = torch.tensor([[-5.0, -4.0], [-5.0, 1 / 3]])
+    high = torch.tensor([[6.0, 7.0], [0.5, 7.0]])
+    spread = spread_over_reach(grid, low, high)
+    assert torch.equal(spread[0], grid[0])  # bit for bit: 0 + c * 1
+    pan, tilt = spread[1].view(3, 3, 2)[:, 0, 0], spread[1].view(3, 3, 2)[0, :, 1]
+    assert_close(pan, torch.tensor([0.0, 0.25, 0.5]))  # [0, 1] onto [0, 0.5]: the stay is the last
+    assert_close(tilt, torch.tensor([1 / 3, 2 / 3, 1.0]))  # [0, 1] onto [1/3, 1]
+    assert len(torch.unique(spread[1], dim=0)) == 9  # no two candidates the same command
+
+
+def test_near_limits_spread_leaves_no_copies_and_keeps_within_reach():
+    actuation = make(9, near_limits="spread")
+    commands = torch.rand(3, 9, 2)
+    low, high = torch.tensor([[0.2, -1.0]] * 3), torch.tensor([[0.6, 2.0]] * 3)
+    spread, copies = actuation.within_reach(commands, (low, high))
+    assert copies is None
+    assert (spread[..., 0] >= 0.2).all() and (spread[..., 0] <= 0.6).all()
+    assert torch.equal(spread[..., 1], commands[..., 1])  # tilt: the whole motor range is reachable
+    with pytest.raises(ConfigError, match="near_limits"):
+        make(9, near_limits="bounce")
+
+
 def test_a_tie_is_broken_over_distinct_commands_not_over_copies():
     actuation = make(4, 1)
     returns = torch.zeros(2000, 4)  # every candidate tied

@@ -80,6 +80,9 @@ CONFIGS["curiosity"] = (
 AGENTS = {"clipped grid": 24}  # enough agents for the O(n²) grid clipping (fast.prototype.GRID_PAIRS)
 # a head range of a few commands: most candidates are clipped onto copies at every step
 CONFIGS["clipped grid"] = (["env.pan_limits=[-4,4]", "env.tilt_limits=[-2,2]"], 150)
+# the grid squeezed into the head's reach instead (actuation.near_limits: spread)
+SPREAD = ["env.pan_limits=[-4,4]", "env.tilt_limits=[-2,2]", "actuation.near_limits=spread"]
+CONFIGS["spread grid"] = (SPREAD, 150)
 
 
 @pytest.mark.parametrize("name", CONFIGS)

@@ -12,6 +12,11 @@ reachable: true       # clip each candidate to the move the head can still make,
                       # pushes into a head limit becomes the one move that stops there (see actuation.py).
                       # predictability, 32 agents x 3000 steps: 1/32 agents at most 20% of the second
                       # half at a limit without it, 30/32 with it; see docs/robustness.md
+near_limits: clip     # with reachable, what the candidates look like near a limit: clip (each clipped to the
+                      # reach, so every push becomes the one move that stops there, counted once), or spread
+                      # (the grid squeezed linearly into the moves the head can still make: no two the same,
+                      # none pushing; unchanged away from the limits). The predictability preset spreads
+                      # (conf/experiment/predictability.yaml gives the measurements)
 warmup_moves: random  # while a neural Πmotiv warms up (predictions tied): random (the tie-break), or
                       # mirrored (a random candidate, then the move undoing it; the head_stability
                       # preset's). No effect on the prototype. Elman, 16 agents: mirrored takes

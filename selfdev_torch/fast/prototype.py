@@ -22,7 +22,7 @@ import math
 
 import torch
 
-from selfdev_torch.actuation import GridCandidates, clip_to_reach
+from selfdev_torch.actuation import GridCandidates
 from selfdev_torch.predictors import Prototype
 from selfdev_torch.rng import AgentRNG, to_uniform
 from selfdev_torch.run import Simulation
@@ -50,10 +50,11 @@ class FastSimulation(Simulation):
         commands = actuation.generator.generate(a.agents, a.rng)  # (A, N, 2)
         copies = None
         pairs = a.agents * commands.shape[1] ** 2  # clip_to_reach's comparisons: few ops, but O(N²)
-        if actuation.reachable and isinstance(actuation.generator, GridCandidates) and pairs > GRID_PAIRS:
+        clips = actuation.reachable and actuation.near_limits == "clip"
+        if clips and isinstance(actuation.generator, GridCandidates) and pairs > GRID_PAIRS:
             commands, copies = _clip_grid(commands, *a.normalisation.reach(a.s))
         elif actuation.reachable:
-            commands, copies = clip_to_reach(commands, *a.normalisation.reach(a.s))
+            commands, copies = actuation.within_reach(commands, a.normalisation.reach(a.s))
         returns = self._anticipate(commands)
         choice = actuation.select(returns, self._lottery(a.rng, commands.shape[1]), copies)
         agent = torch.arange(a.agents, device=a.device)

@@ -51,6 +51,7 @@ ACTUATION_KEYS = HYDRA | {
     "tie_tolerance",
     "reachable",
     "warmup_moves",
+    "near_limits",
 }
 GENERATORS = (GridCandidates, RandomCandidates)
 ENVIRONMENTS = (SinusoidalLight, LightScene, NoisyTV)  # the fast step calls their own step()
