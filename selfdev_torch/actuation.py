@@ -76,6 +76,13 @@ class Actuation:
             every two steps (exactly with ``reachable``: no move is cut short by a limit) and
             the device still sees commands from the whole grid. No effect on devices without a
             warm-up (the prototype).
+        near_limits: with ``reachable``, what the candidates become near a limit. ``clip``:
+            each is clipped to the reach (:func:`clip_to_reach`), so at a limit the pushes
+            collapse onto the stop and only the distinct commands take part in a tie. ``spread``:
+            the candidates over the motor range are mapped linearly onto the part of it the
+            head can still reach (:func:`spread_over_reach`): as many distinct commands at a
+            limit as anywhere, none pushing, the same ones away from the limits. The paper's
+            generation phase "may require special attention" and says no more.
     """
 
     WARMUP_MOVES = ("random", "mirrored")
@@ -234,7 +241,8 @@ class CEM(Actuation):
             with the grid. ``sequence`` (mbrl-lib's trajectory optimisation): T commands, the
             planned ones taking Πm's place in the rollout; only the first is executed and the
             plan is made anew next step. The two are the same at T = 1.
-        reachable: clip the command executed now to the head's reach (as the grid's); the
+        reachable: clip the command executed now to the head's reach (as the grid's, always by
+            clipping: ``near_limits`` is the grid's); the
             planned later commands stay within the motor range.
         warmup_moves: as the grid's (not measured with CEM).
         reward: the :class:`Reward` of eq 11.

@@ -77,6 +77,21 @@ SHORTFALLS = {
         "stability window of 1, a local linear prototype fit (ridge 0.1, 1; k 10 with ridge 0.01) and "
         "k = 6 gave 12–21 of 32."
     ),
+    ("predictability", "not_at_limit"): (
+        "With T = 1 the anticipated r_inc is max(P̂(t+1) − P(t), 0): after a step Πs predicted badly "
+        "the argmax takes the most predictable command, otherwise every candidate ties at 0 and the "
+        "choice is random. The most predictable move is the one the agent knows best, and at a limit "
+        "every stay and every move along it leaves h on the same value: over 16 agents with the "
+        "candidates clipped (seeds 5000, 6000, 1500 steps) P after a stay at a pan limit was 0.971, "
+        "after leaving it 0.957, and away from the limits 0.970 and 0.965. So a surprise sends the "
+        "head back to the limit: there it "
+        "stays on 46% of steps (a random head: 27%), and 2–3° from it moves on toward it by 0.4°/step "
+        "(random: 0.1° away). The devices rank right: staying was truly the best command on 62% of "
+        "the steps probed at a limit, though a quarter of the distinct commands. Spreading the grid "
+        "over the reach (actuation.near_limits) helps a little; horizons of 2 and 3 leave every agent "
+        "under 20% at a limit but hold the head in one region (both_sides 14–16 of 32 at 1500 and "
+        "3000 steps, seeds 5000–8000)."
+    ),
     ("familiarity", "covers_pan_range"): (
         "Seeking increases of F rewards repeating a recent transition, and a constant command repeats "
         "one discretised transition while the head crosses a bin, so the head sweeps one way until a "
