@@ -241,10 +241,13 @@ class CEM(Actuation):
             with the grid. ``sequence`` (mbrl-lib's trajectory optimisation): T commands, the
             planned ones taking Πm's place in the rollout; only the first is executed and the
             plan is made anew next step. The two are the same at T = 1.
-        reachable: clip the command executed now to the head's reach (as the grid's, always by
-            clipping: ``near_limits`` is the grid's); the
+        reachable: clip the command executed now to the head's reach (as the grid's); the
             planned later commands stay within the motor range.
         warmup_moves: as the grid's (not measured with CEM).
+        near_limits: with ``reachable``, ``clip`` (each drawn command clipped, and refit as
+            clipped) or ``spread`` (the draws stay on the motor range for the refit; the
+            commands scored and executed are mapped onto the reach, :func:`spread_over_reach`;
+            not measured with CEM).
         reward: the :class:`Reward` of eq 11.
     """
 
@@ -261,12 +264,21 @@ class CEM(Actuation):
         plan: str = "first",
         reachable: bool = True,
         warmup_moves: str = "random",
+        near_limits: str = "clip",
         *,
         reward: Reward,
     ) -> None:
         # the generator is the one diagnostics score candidates with (it never plans here)
         super().__init__(
-            candidates, horizon, RandomCandidates, 0.0, 0.0, reachable, warmup_moves, reward=reward
+            candidates,
+            horizon,
+            RandomCandidates,
+            0.0,
+            0.0,
+            reachable,
+            warmup_moves,
+            near_limits,
+            reward=reward,
         )
         self.elites = checks.integer("elites", elites, 1)
         if self.elites > self.candidates:
@@ -316,12 +328,9 @@ class CEM(Actuation):
         invalid = torch.zeros(agents, dtype=torch.bool, device=sensory.device)
         for _ in range(self.iterations):
             drawn = self._draw(mean, var, rng)  # (A, N, L, 2)
-            if self.reachable and bounds is not None:
-                drawn[:, :, 0] = torch.minimum(
-                    torch.maximum(drawn[:, :, 0], bounds[0][:, None]), bounds[1][:, None]
-                )
+            scored = self._reach(drawn, bounds)
             values = self.anticipate(
-                drawn if self.plan == "sequence" else drawn[:, :, 0], sensory, motiv, predictors, states
+                scored if self.plan == "sequence" else scored[:, :, 0], sensory, motiv, predictors, states
             )
             # a stable order: ties go to the earliest drawn, the same in a population as alone
             order = values.argsort(dim=-1, descending=True, stable=True)[:, : self.elites]
@@ -330,11 +339,23 @@ class CEM(Actuation):
             var = self.momentum * var + (1.0 - self.momentum) * elite.var(1, unbiased=False)
             top = values[agent, order[:, 0]]
             better = top > best_value
-            best = torch.where(better[:, None, None], elite[:, 0], best)
+            best = torch.where(better[:, None, None], scored[agent, order[:, 0]], best)
             best_value = torch.where(better, top, best_value)
             invalid |= values.isnan().any(-1)
         # a NaN anticipated anywhere is reported, not planned around (the recorder stops the run)
         return best, best_value.masked_fill(invalid, torch.nan)
+
+    def _reach(self, drawn: Tensor, bounds: tuple[Tensor, Tensor] | None) -> Tensor:
+        """The draws ``(A, N, L, 2)`` with their first command made reachable: clipped in place
+        (so the refit sees them clipped), or with ``near_limits: spread`` a mapped copy."""
+        if not self.reachable or bounds is None:
+            return drawn
+        if self.near_limits == "spread":
+            scored = drawn.clone()
+            scored[:, :, 0] = spread_over_reach(drawn[:, :, 0], *bounds)
+            return scored
+        drawn[:, :, 0] = torch.minimum(torch.maximum(drawn[:, :, 0], bounds[0][:, None]), bounds[1][:, None])
+        return drawn
 
     def _draw(self, mean: Tensor, var: Tensor, rng: AgentRNG) -> Tensor:
         """``candidates`` draws ``(A, N, L, 2)`` from the normal of ``mean``, ``var (A, L, 2)``

@@ -105,6 +105,17 @@ def test_the_head_reach_bounds_the_command():
     assert bool((command >= low).all() and (command <= high).all())
 
 
+def test_spread_draws_are_mapped_onto_the_reach_and_refit_unmapped():
+    low, high = torch.full((16, 2), 0.4), torch.full((16, 2), 0.6)
+    command, value = act(cem(near_limits="spread"), bounds=(low, high))
+    # the search runs over the whole motor range, mapped onto [0.4, 0.6] (0.4 + 0.2 u): the best
+    # reachable command (0.6, 0.4) is u = (1, 0), the range's corner, which the truncated draws
+    # only approach
+    assert torch.allclose(command, torch.tensor([0.6, 0.4]).expand(16, 2), atol=0.02)
+    assert bool((command >= low).all() and (command <= high).all())
+    assert torch.allclose(value, 1.0 - ((command - OPTIMUM) ** 2).sum(-1))
+
+
 def test_first_plans_one_command_and_pi_m_predicts_the_rest():
     predictors = devices(m=still)
     actuation = cem(horizon=3)
