@@ -72,6 +72,15 @@ def test_fast_neural_step_equals_the_eager_step_bit_for_bit(name):
     assert heads.std(0).min() > 0  # the heads moved: the comparison is not of idle agents
 
 
+def test_fast_neural_step_spreads_candidates_near_a_limit_as_the_eager_step():
+    """predictability's preset spreads the grid over the head's reach (actuation.near_limits);
+    a head range of a few commands puts the heads near a limit at almost every step."""
+    overrides = ["experiment=predictability", *ELMAN, "env.pan_limits=[-4,4]", "env.tilt_limits=[-2,2]"]
+    rows = compare([*overrides, "predictor.warmup=15", "predictor.replay_batch=16"], 40, 3)
+    pan = torch.stack([row["h_pan"] for row in rows])
+    assert pan.std(0).min() > 0 and pan.abs().max() <= 4.0
+
+
 def test_fast_neural_step_mirrors_warm_up_moves_as_the_eager_step():
     """head_stability's preset mirrors every second warm-up move (actuation.warmup_moves)."""
     overrides = ["experiment=head_stability", "predictor=elman", "predictor.warmup=12"]
