@@ -77,9 +77,17 @@ class Actuation:
             every two steps (exactly with ``reachable``: no move is cut short by a limit) and
             the device still sees commands from the whole grid. No effect on devices without a
             warm-up (the prototype).
+        near_limits: with ``reachable``, what the candidates become near a limit. ``clip``:
+            each is clipped to the reach (:func:`clip_to_reach`), so at a limit the pushes
+            collapse onto the stop and only the distinct commands take part in a tie. ``spread``:
+            the candidates over the motor range are mapped linearly onto the part of it the
+            head can still reach (:func:`spread_over_reach`): as many distinct commands at a
+            limit as anywhere, none pushing, the same ones away from the limits. The paper's
+            generation phase "may require special attention" and says no more.
     """
 
     WARMUP_MOVES = ("random", "mirrored")
+    NEAR_LIMITS = ("clip", "spread")
 
     def __init__(
         self,
@@ -90,6 +98,7 @@ class Actuation:
         tie_tolerance: float = 1e-6,
         reachable: bool = True,
         warmup_moves: str = "random",
+        near_limits: str = "clip",
         *,
         reward: Reward,
     ) -> None:
@@ -100,6 +109,7 @@ class Actuation:
         self.tie_tolerance = checks.number("tie_tolerance", tie_tolerance, 0.0)
         self.reachable = checks.boolean("reachable", reachable)
         self.warmup_moves = checks.choice("warmup_moves", warmup_moves, self.WARMUP_MOVES)
+        self.near_limits = checks.choice("near_limits", near_limits, self.NEAR_LIMITS)
         self.reward = reward  # eq 11, shared with the motivation that computes the variables
 
     def mirrors(self, warmup_step: int | None) -> bool:
@@ -127,13 +137,22 @@ class Actuation:
         if back is not None:
             return back, self.anticipate(back[:, None], sensory, motiv, predictors, states)[:, 0]
         commands = self.generator.generate(sensory.shape[0], rng)  # (A, N, 2)
-        copies = None
-        if self.reachable and bounds is not None:
-            commands, copies = clip_to_reach(commands, *bounds)
+        commands, copies = self.within_reach(commands, bounds)
         returns = self.anticipate(commands, sensory, motiv, predictors, states)
         choice = self.select(returns, rng, copies)
         agent = torch.arange(sensory.shape[0], device=sensory.device)
         return commands[agent, choice], returns[agent, choice]
+
+    def within_reach(
+        self, commands: Tensor, bounds: tuple[Tensor, Tensor] | None
+    ) -> tuple[Tensor, Tensor | None]:
+        """The candidates ``(A, N, 2)`` made reachable (``reachable``, ``near_limits``) and which
+        repeat an earlier one ``(A, N)`` (``None``: none can)."""
+        if not self.reachable or bounds is None:
+            return commands, None
+        if self.near_limits == "spread":
+            return spread_over_reach(commands, *bounds), None
+        return clip_to_reach(commands, *bounds)
 
     def anticipate(
         self,
@@ -226,6 +245,10 @@ class CEM(Actuation):
         reachable: clip the command executed now to the head's reach (as the grid's); the
             planned later commands stay within the motor range.
         warmup_moves: as the grid's (not measured with CEM).
+        near_limits: with ``reachable``, ``clip`` (each drawn command clipped, and refit as
+            clipped) or ``spread`` (the draws stay on the motor range for the refit; the
+            commands scored and executed are mapped onto the reach, :func:`spread_over_reach`;
+            not measured with CEM).
         reward: the :class:`Reward` of eq 11.
     """
 
@@ -242,12 +265,21 @@ class CEM(Actuation):
         plan: str = "first",
         reachable: bool = True,
         warmup_moves: str = "random",
+        near_limits: str = "clip",
         *,
         reward: Reward,
     ) -> None:
         # the generator is the one diagnostics score candidates with (it never plans here)
         super().__init__(
-            candidates, horizon, RandomCandidates, 0.0, 0.0, reachable, warmup_moves, reward=reward
+            candidates,
+            horizon,
+            RandomCandidates,
+            0.0,
+            0.0,
+            reachable,
+            warmup_moves,
+            near_limits,
+            reward=reward,
         )
         self.elites = checks.integer("elites", elites, 1)
         if self.elites > self.candidates:
@@ -297,12 +329,9 @@ class CEM(Actuation):
         invalid = torch.zeros(agents, dtype=torch.bool, device=sensory.device)
         for _ in range(self.iterations):
             drawn = self._draw(mean, var, rng)  # (A, N, L, 2)
-            if self.reachable and bounds is not None:
-                drawn[:, :, 0] = torch.minimum(
-                    torch.maximum(drawn[:, :, 0], bounds[0][:, None]), bounds[1][:, None]
-                )
+            scored = self._reach(drawn, bounds)
             values = self.anticipate(
-                drawn if self.plan == "sequence" else drawn[:, :, 0], sensory, motiv, predictors, states
+                scored if self.plan == "sequence" else scored[:, :, 0], sensory, motiv, predictors, states
             )
             # a stable order: ties go to the earliest drawn, the same in a population as alone
             order = values.argsort(dim=-1, descending=True, stable=True)[:, : self.elites]
@@ -311,11 +340,23 @@ class CEM(Actuation):
             var = self.momentum * var + (1.0 - self.momentum) * elite.var(1, unbiased=False)
             top = values[agent, order[:, 0]]
             better = top > best_value
-            best = torch.where(better[:, None, None], elite[:, 0], best)
+            best = torch.where(better[:, None, None], scored[agent, order[:, 0]], best)
             best_value = torch.where(better, top, best_value)
             invalid |= values.isnan().any(-1)
         # a NaN anticipated anywhere is reported, not planned around (the recorder stops the run)
         return best, best_value.masked_fill(invalid, torch.nan)
+
+    def _reach(self, drawn: Tensor, bounds: tuple[Tensor, Tensor] | None) -> Tensor:
+        """The draws ``(A, N, L, 2)`` with their first command made reachable: clipped in place
+        (so the refit sees them clipped), or with ``near_limits: spread`` a mapped copy."""
+        if not self.reachable or bounds is None:
+            return drawn
+        if self.near_limits == "spread":
+            scored = drawn.clone()
+            scored[:, :, 0] = spread_over_reach(drawn[:, :, 0], *bounds)
+            return scored
+        drawn[:, :, 0] = torch.minimum(torch.maximum(drawn[:, :, 0], bounds[0][:, None]), bounds[1][:, None])
+        return drawn
 
     def _draw(self, mean: Tensor, var: Tensor, rng: AgentRNG) -> Tensor:
         """``candidates`` draws ``(A, N, L, 2)`` from the normal of ``mean``, ``var (A, L, 2)``
@@ -345,6 +386,15 @@ def clip_to_reach(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, 
 def earlier_mask(n: int, device: torch.device) -> Tensor:
     """``(n, n)`` True where column ``j`` comes before row ``i`` (made once per size: read only)."""
     return torch.ones(n, n, dtype=torch.bool, device=device).tril(-1)
+
+
+def spread_over_reach(commands: Tensor, low: Tensor, high: Tensor) -> Tensor:
+    """Candidates ``(A, N, 2)`` over the motor range ``[0, 1]`` mapped linearly onto the part of
+    it the head can still reach, ``[max(low, 0), min(high, 1)]`` per axis (``low``, ``high``
+    ``(A, 2)``): away from the limits they are unchanged; near one, the grid is squeezed into
+    the moves that stay within it, so no two candidates are the same command."""
+    lo, hi = low.clamp_min(0.0)[:, None], high.clamp_max(1.0)[:, None]
+    return lo + commands * (hi - lo)
 
 
 def _predict(predictor: Predictor, x: Tensor, state: State) -> tuple[Tensor, State]:

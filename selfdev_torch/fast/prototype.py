@@ -27,7 +27,7 @@ from typing import Any
 
 import torch
 
-from selfdev_torch.actuation import GridCandidates, clip_to_reach, earlier_mask
+from selfdev_torch.actuation import GridCandidates, earlier_mask
 from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
 from selfdev_torch.fast.support import SHARED
@@ -76,10 +76,11 @@ class FastSimulation(Simulation):
         commands = self.grid if self.grid is not None else actuation.generator.generate(a.agents, a.rng)
         copies = None
         pairs = a.agents * commands.shape[1] ** 2  # clip_to_reach's comparisons: few ops, but O(N²)
-        if actuation.reachable and isinstance(actuation.generator, GridCandidates) and pairs > GRID_PAIRS:
+        clips = actuation.reachable and actuation.near_limits == "clip"
+        if clips and isinstance(actuation.generator, GridCandidates) and pairs > GRID_PAIRS:
             commands, copies = _clip_grid(commands, *a.normalisation.reach(a.s))
         elif actuation.reachable:
-            commands, copies = clip_to_reach(commands, *a.normalisation.reach(a.s))
+            commands, copies = actuation.within_reach(commands, a.normalisation.reach(a.s))
         returns = self._anticipate(commands)
         choice = actuation.select(returns, self._lottery(a.rng, commands.shape[1]), copies)
         agent = self.agent_index
