@@ -26,7 +26,7 @@ from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
 from selfdev_torch.fast.dispatch import agent_steps_per_s, simulation_for
 from selfdev_torch.fast.threads import ThreadTuner
-from selfdev_torch.outputs import Recorder, RowStore, as_markdown, fast_checksums, log_hparams, save_json
+from selfdev_torch.outputs import Recorder, RowStore, as_markdown, log_hparams, save_json
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import (
@@ -215,7 +215,6 @@ class Runner:
             self._check_rows()
         folder.mkdir(parents=True, exist_ok=True)
         self.writer = SummaryWriter(str(folder / "tb"), purge_step=self.start if resume else None)
-        fast_checksums()
         if not resume:
             self.writer.add_text("config", as_markdown(OmegaConf.to_yaml(cfg, resolve=True)), 0)
         flush_every = OmegaConf.select(cfg, "log.flush_every")
