@@ -9,6 +9,7 @@ agents compiled against eager.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import os
 
@@ -146,6 +147,25 @@ def _built(overrides: list[str], steps: int, agents: int, compile_value: str):
 def test_compiled_step_equals_the_eager_step_on_the_same_inputs(overrides):
     """(a) of the issue's equivalence: 500 steps × 4 agents, the warm-up's end included."""
     assert _lockstep(overrides, 500, 4) == 500
+
+
+@pytest.mark.slow
+def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch):
+    """The premise of skipping dynamo's guards once a run's graphs were called (compiled._checked):
+    with the guards evaluated at every call, a run across the warm-up's end compiles nothing after
+    each graph's first call (recompiling is an error from then on)."""
+    monkeypatch.setattr(compiled, "_checked", lambda checked: contextlib.nullcontext())
+    cfg, agent, env = _built([*SHORT, "seed=3"], 60, 2, "true")
+    simulation = simulation_for(cfg, agent, env)
+    rollout, training = agent.actuation.anticipate, simulation.training
+    steps = 0
+    while not (rollout.checked and training.checked):  # the rollout's first graph call ends the warm-up
+        simulation.step()
+        steps += 1
+    assert 1 < steps < 60
+    with torch.compiler.set_stance("fail_on_recompile"):
+        for _ in range(40):
+            simulation.step()
 
 
 @pytest.mark.slow

@@ -20,6 +20,7 @@ behaviour is the same). The compiled kernels are kept in inductor's persistent c
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import torch
@@ -31,11 +32,30 @@ from selfdev_torch.predictors.neural import NeuralPredictor, _parts
 from selfdev_torch.rng import _mix32, _mix32_int
 from selfdev_torch.types import State, Tensor
 
+# inductor's checks of each input's size, stride and alignment in the graph's wrapper (about 70 a
+# call here, a third of a replay update's call) repeat dynamo's guards, which run before it
+# (:func:`_checked`); without them one agent's compiled step measured about 9% faster
+CPU_OPTIONS: dict[str, Any] = {"size_asserts": False, "alignment_asserts": False}
+
 
 def _compile(function: Any, device: torch.device) -> Any:
     """``torch.compile`` of one graph, shapes fixed; on CUDA with CUDA graphs (``reduce-overhead``)."""
-    mode = "reduce-overhead" if device.type == "cuda" else None
-    return torch.compile(function, fullgraph=True, dynamic=False, mode=mode)
+    if device.type == "cuda":
+        return torch.compile(function, fullgraph=True, dynamic=False, mode="reduce-overhead")
+    return torch.compile(function, fullgraph=True, dynamic=False, options=CPU_OPTIONS)
+
+
+def _checked(checked: bool) -> contextlib.AbstractContextManager:
+    """The stance of a run's graph calls: with dynamo's guards (each input's size, stride, dtype,
+    the constants read) until the run's graphs have been called once with them (``checked``),
+    then without (``skip_guard_eval_unsafe``; only guards that tell cached graphs apart run, so
+    runs of other shapes in the process still get their own). Safe because nothing a guard
+    checks changes during a run: shapes are fixed and the warm-up's tie is a tensor (a test
+    runs a compiled run across the warm-up's end with recompiling an error). Measured about 5%
+    faster for one agent."""
+    if not checked:
+        return contextlib.nullcontext()
+    return torch.compiler.set_stance(skip_guard_eval_unsafe=True)
 
 
 class Tied:
@@ -68,6 +88,7 @@ class CompiledRollout:
         self.eager = actuation.anticipate
         self.devices = Devices(*(Tied(p) for p in predictors))
         self.compiled = _compile(actuation.anticipate, predictors.m.device)
+        self.checked = False  # called once with its guards (_checked)
 
     def __call__(
         self, commands: Tensor, sensory: Tensor, motiv: Tensor, predictors: Devices, states: Devices
@@ -76,7 +97,10 @@ class CompiledRollout:
             return self.eager(commands, sensory, motiv, predictors, states)
         for device in self.devices:
             device.update()
-        return self.compiled(commands, sensory, motiv, self.devices, states)
+        with _checked(self.checked):
+            values = self.compiled(commands, sensory, motiv, self.devices, states)
+        self.checked = True
+        return values
 
 
 class CompiledTraining:
@@ -99,6 +123,7 @@ class CompiledTraining:
         self.indices = [torch.tensor([u], device=predictors.m.device) for u in range(1 + max(self.updates))]
         self.online = _compile(self._online, predictors.m.device)
         self.replay = _compile(self._replay, predictors.m.device)
+        self.checked = False  # called once on the run's tensors with its guards (_checked)
 
     def _online(self, devices: list[dict[str, Any]]) -> list[list[Tensor]]:
         """The online updates; returns each device's replay rows, one ``(A, B)`` per update."""
@@ -120,9 +145,14 @@ class CompiledTraining:
 
     def warm(self) -> None:
         """Compiles the graphs on placeholders of the run's shapes (nothing of the run changes)."""
-        self(list(map(_placeholders, self.predictors)))
+        self._run(list(map(_placeholders, self.predictors)))
 
     def __call__(self, devices: list[dict[str, Any]]) -> None:
+        with _checked(self.checked):
+            self._run(devices)
+        self.checked = True
+
+    def _run(self, devices: list[dict[str, Any]]) -> None:
         rows = self.online(devices)
         for update in range(max(self.updates)):
             active = tuple(d for d, count in enumerate(self.updates) if update < count)
