@@ -54,6 +54,7 @@ def test_verdicts_against_chance_and_novelty():
     assert verdicts["novelty above increase in predictability"] is False
 
 
+@pytest.mark.slow  # the script end to end (5 s); its report's parts are tested above
 def test_script_writes_the_report(tmp_path):
     out = tmp_path / "docs"
     command = [sys.executable, str(ROOT / "scripts" / "curiosity.py"), "--agents", "2", "--steps", "12"]

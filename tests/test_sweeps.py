@@ -69,9 +69,11 @@ def check_run_folder(folder: Path, agents: int, steps: int, hydra: bool = True) 
 # --- a 2-job multirun on each local launcher ---------------------------------------------
 
 
-# submitit_local (6 s) in the slow run; test_sweeps' other submitit_local tests stay in the default
+# joblib and submitit_local (6 s each) in the slow run; the default run still launches joblib
+# (test_failed_job_lets_the_others_run)
 @pytest.mark.parametrize(
-    "launcher", ["basic", "joblib", pytest.param("submitit_local", marks=pytest.mark.slow)]
+    "launcher",
+    ["basic", *(pytest.param(launcher, marks=pytest.mark.slow) for launcher in ("joblib", "submitit_local"))],
 )
 def test_multirun_writes_complete_run_folders(launcher, tmp_path):
     sweep = tmp_path / "sweep"
