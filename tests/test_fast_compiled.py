@@ -16,8 +16,7 @@ import os
 import numpy as np
 import pytest
 import torch
-from test_fast import simulate  # tests/test_fast.py
-from test_fast_neural import ELMAN, PLAIN, _cfg  # tests/test_fast_neural.py
+from test_fast_neural import ELMAN, PLAIN, _cfg, assert_population_equals_alone  # tests/test_fast_neural.py
 
 from selfdev_torch import fast, robustness
 from selfdev_torch.analysis import Scene
@@ -171,13 +170,7 @@ def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch):
 @pytest.mark.slow
 def test_a_compiled_population_agent_equals_its_run_alone():
     """The kernels do not round an agent's numbers by the population size: bit for bit."""
-    overrides = [*SHORT, "seed=7"]
-    _, population, _ = simulate(_cfg(overrides, 40, 3), "true")
-    for i in range(3):
-        _, alone, _ = simulate(_cfg([*overrides, f"seed={7 + i}"], 40, 1), "true")
-        for t, (row, own) in enumerate(zip(population, alone, strict=True)):
-            for key, value in own.items():
-                assert torch.equal(row[key][i : i + 1], value), (i, t, key)
+    assert_population_equals_alone(SHORT, "true")
 
 
 def _figures(compile_value: str, agents: int, steps: int, seed: int) -> robustness.Result:

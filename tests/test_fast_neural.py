@@ -99,14 +99,19 @@ def test_fast_neural_step_equals_the_eager_step_over_500_steps(name):
     assert late.std(0).min() > 0  # past the warm-up the candidates no longer tie
 
 
-def test_fast_neural_population_agent_equals_its_run_alone():
-    overrides = [*ELMAN, "predictor.warmup=10", "predictor.replay_batch=16", "seed=7"]
-    _, population, _ = simulate(_cfg(overrides, 40, 3), "auto")
+def assert_population_equals_alone(overrides: list[str], compile_value: str, seed: int = 7) -> None:
+    """Agent i of a 3-agent population (seed ``seed``) equals the run of seed ``seed + i`` alone,
+    every row bit for bit, over 40 steps."""
+    _, population, _ = simulate(_cfg([*overrides, f"seed={seed}"], 40, 3), compile_value)
     for i in range(3):
-        _, alone, _ = simulate(_cfg([*overrides, f"seed={7 + i}"], 40, 1), "auto")
+        _, alone, _ = simulate(_cfg([*overrides, f"seed={seed + i}"], 40, 1), compile_value)
         for t, (row, own) in enumerate(zip(population, alone, strict=True)):
             for key, value in own.items():
                 assert torch.equal(row[key][i : i + 1], value), (i, t, key)
+
+
+def test_fast_neural_population_agent_equals_its_run_alone():
+    assert_population_equals_alone([*ELMAN, "predictor.warmup=10", "predictor.replay_batch=16"], "auto")
 
 
 SGD = "predictor.optimizer={_target_:torch.optim.SGD,_partial_:true,lr:0.1}"
