@@ -42,6 +42,15 @@ def _mix32(x: Tensor) -> Tensor:
     return x ^ (x >> 16)
 
 
+def draw_bits(key: Tensor, salt: Tensor | int, count: int) -> Tensor:
+    """The ``count`` 32-bit integers ``(A, count)`` of one draw of the streams ``key (A,)``,
+    ``salt`` the hash of the draw's counter (:func:`_mix32_int`): element ``j`` depends on
+    ``(key, counter, j)`` alone. Pure tensor ops, so a compiled graph draws the same bits."""
+    index = torch.arange(count, device=key.device, dtype=torch.int64)
+    draw = _mix32(key ^ salt)
+    return _mix32(_mix32(draw[:, None] ^ index[None, :]) ^ key[:, None])
+
+
 def _mix32_int(x: int) -> int:
     """:func:`_mix32` of a Python int (no tensor, so no host-to-device copy per draw)."""
     x &= _MASK32
@@ -87,11 +96,8 @@ class AgentRNG:
 
     def bits(self, shape: tuple[int, ...]) -> Tensor:
         """Uniform 32-bit integers ``(A, *shape)`` as int64; advances the stream by one draw."""
-        count = math.prod(shape)
-        index = torch.arange(count, device=self.device, dtype=torch.int64)
-        draw = _mix32(self._key ^ _mix32_int(self._counter))
+        out = draw_bits(self._key, _mix32_int(self._counter), math.prod(shape))
         self._counter += 1
-        out = _mix32(_mix32(draw[:, None] ^ index[None, :]) ^ self._key[:, None])
         return out.reshape(self.agents, *shape)
 
     def uniform(self, shape: tuple[int, ...], low: float = 0.0, high: float = 1.0) -> Tensor:

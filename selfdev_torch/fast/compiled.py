@@ -29,7 +29,7 @@ from selfdev_torch.actuation import Actuation
 from selfdev_torch.fast.neural import clipped, draws, forward, replays
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.predictors.neural import NeuralPredictor, _parts
-from selfdev_torch.rng import _mix32, _mix32_int
+from selfdev_torch.rng import _mix32_int, draw_bits
 from selfdev_torch.types import State, Tensor
 
 # inductor's checks of each input's size, stride and alignment in the graph's wrapper (about 70 a
@@ -219,7 +219,7 @@ def _device_args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State) ->
 
 
 def _placeholders(p: NeuralPredictor) -> dict:
-    """:func:`device_args` of the run's shapes, on copies: what :meth:`CompiledTraining.warm` reads."""
+    """:func:`_device_args` of the run's shapes, on copies: what :meth:`CompiledTraining.warm` reads."""
     agents, replayed = p.agents, replays(p)
     zero = torch.zeros((), dtype=torch.int64, device=p.device)
     draw = (p.rng._key.clone(), zero, zero + 1)
@@ -252,9 +252,7 @@ def _draw(p: NeuralPredictor) -> tuple[Tensor, Tensor, Tensor]:
 def _rows(p: NeuralPredictor, key: Tensor, salt: Tensor, kept: Tensor) -> Tensor:
     """The replay's drawn rows ``(A, U, B)``: :meth:`AgentRNG.bits` ``% kept``, in the graph
     (integer hashing: the same numbers as the eager draw)."""
-    index = torch.arange(p.replay_updates * p.replay_batch, device=key.device, dtype=torch.int64)
-    draw = _mix32(key ^ salt)
-    bits = _mix32(_mix32(draw[:, None] ^ index[None, :]) ^ key[:, None])
+    bits = draw_bits(key, salt, p.replay_updates * p.replay_batch)
     return bits.reshape(p.agents, p.replay_updates, p.replay_batch) % kept
 
 
