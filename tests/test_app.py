@@ -231,42 +231,63 @@ def test_app_help(how, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
-# each bad command line → the key its error line must name
+# each bad command line → the key its error line must name. One of each kind of error runs in
+# the default run (a subprocess each, ~3 s of importing torch); the rest in the slow run.
 BAD = {
     "foo=1": "foo",
     "predictor=nope": "predictor",
     "steps=abc": "steps",
+    "device=cuda": "device",
+    "actuation=cem actuation.elites=17": "actuation.elites",
+    "-m steps=5,-1": "steps",
+}
+BAD_SLOW = {
     "steps=-5": "steps",
     "agents=0": "agents",
     "motivation.stability_window=0": "motivation.stability_window",
     "motivation.familiarity_window=0": "motivation.familiarity_window",
     "motivation.reward.alpha=[1,2]": "motivation.reward.alpha",
-    "device=cuda": "device",
     "actuation.candidates=24": "actuation.candidates",
     "actuation.horizon=0": "actuation.horizon",
-    "actuation=cem actuation.elites=17": "actuation.elites",
-    "-m steps=5,-1": "steps",
 }
 HAS_CUDA = torch.cuda.is_available()
 NO_CUDA = pytest.mark.skipif(HAS_CUDA, reason="CUDA is available here, so device=cuda is a valid value")
 
 
-@pytest.fixture(scope="module")
-def bad_runs(tmp_path_factory) -> dict[str, tuple[subprocess.CompletedProcess, Path]]:
+def bad_runs(cases: dict[str, str], tmp_path_factory) -> dict[str, tuple[subprocess.CompletedProcess, Path]]:
     """Every bad command line, run side by side, each from an empty folder of its own."""
-    cases = [case for case in BAD if not (case == "device=cuda" and HAS_CUDA)]
-    folders = {case: tmp_path_factory.mktemp("bad") for case in cases}
+    runnable = [case for case in cases if not (case == "device=cuda" and HAS_CUDA)]
+    folders = {case: tmp_path_factory.mktemp("bad") for case in runnable}
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
-        results = pool.map(lambda case: app(case.split(), folders[case]), cases)
-        return {case: (result, folders[case]) for case, result in zip(cases, results, strict=True)}
+        results = pool.map(lambda case: app(case.split(), folders[case]), runnable)
+        return {case: (result, folders[case]) for case, result in zip(runnable, results, strict=True)}
 
 
-@pytest.mark.parametrize("case", [pytest.param(c, marks=NO_CUDA) if c == "device=cuda" else c for c in BAD])
-def test_bad_input_is_one_line_and_no_files(case, bad_runs):
-    result, cwd = bad_runs[case]
+@pytest.fixture(scope="module")
+def bad_fast(tmp_path_factory):
+    return bad_runs(BAD, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def bad_slow(tmp_path_factory):
+    return bad_runs(BAD_SLOW, tmp_path_factory)
+
+
+def check_refused(result: subprocess.CompletedProcess, cwd: Path, key: str) -> None:
     assert result.returncode == 2, result.stderr
     assert "Traceback" not in result.stderr
     lines = result.stderr.splitlines()
     assert len(lines) == 1 and lines[0].strip(), result.stderr
-    assert BAD[case] in lines[0]
+    assert key in lines[0]
     assert not list(cwd.iterdir())
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, marks=NO_CUDA) if c == "device=cuda" else c for c in BAD])
+def test_bad_input_is_one_line_and_no_files(case, bad_fast):
+    check_refused(*bad_fast[case], BAD[case])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", BAD_SLOW)
+def test_more_bad_input_is_one_line_and_no_files(case, bad_slow):
+    check_refused(*bad_slow[case], BAD_SLOW[case])

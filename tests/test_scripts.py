@@ -142,6 +142,7 @@ def test_from_runs_reproduces_the_tables(compared):
     assert not (out / "runs").exists()
 
 
+@pytest.mark.slow  # a Hydra multirun of the script's jobs: ~7 s, more under load
 def test_multirun_equals_the_population_run(compared):
     """--multirun (one job per seed, agents=1) gives the numbers of seeds run as agents."""
     out = compared.parent / "multirun"

@@ -69,8 +69,7 @@ def check_run_folder(folder: Path, agents: int, steps: int, hydra: bool = True) 
 # --- a 2-job multirun on each local launcher ---------------------------------------------
 
 
-# joblib and submitit_local (6 s each) in the slow run; the default run still launches joblib
-# (test_failed_job_lets_the_others_run)
+# joblib and submitit_local (6 s each, more under load) in the slow run
 @pytest.mark.parametrize(
     "launcher",
     ["basic", *(pytest.param(launcher, marks=pytest.mark.slow) for launcher in ("joblib", "submitit_local"))],
@@ -89,11 +88,12 @@ def test_multirun_writes_complete_run_folders(launcher, tmp_path):
         assert hparams["seed"] == i
 
 
-def test_failed_job_lets_the_others_run(tmp_path):
-    """A NaN in one job (run by joblib, in another process): one line, exit status 3."""
+@pytest.mark.parametrize("launcher", ["basic", pytest.param("joblib", marks=pytest.mark.slow)])
+def test_failed_job_lets_the_others_run(launcher, tmp_path):
+    """A NaN in one job (with joblib, in another process): one line, exit status 3."""
     sweep = tmp_path / "sweep"
     args = ["-m", "predictor=elman", "predictor.lr=1e30,1e-3", "predictor.warmup=0", f"steps={STEPS}"]
-    args.append("hydra/launcher=joblib")
+    args.append(f"hydra/launcher={launcher}")
     result = app([*args, f"hydra.sweep.dir={sweep}"], tmp_path)
     assert result.returncode == 3, result.stderr
     lines = result.stderr.splitlines()
