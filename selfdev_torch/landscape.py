@@ -70,8 +70,7 @@ def landscapes(
 def _landscape(agent: Any, env: Any, step: int, radius: float, scene: Scene) -> Landscape:
     actuation = agent.actuation
     commands = actuation.generator.generate(1, agent.rng)
-    if actuation.reachable:
-        commands, _ = actuation.within_reach(commands, agent.normalisation.reach(agent.s))
+    commands, _ = actuation.within_reach(commands, agent.normalisation.reach(agent.s))
     predicted = predicted_rewards(agent, agent.predictors, agent.states, commands)[0]
     true = true_rewards(agent, env, commands)[0].cpu().numpy()
     in_units = agent.normalisation.motor_units(commands[0])
