@@ -109,8 +109,9 @@ def test_fast_population_agent_equals_its_run_alone(make_cfg):
 
 
 UNSUPPORTED = {
-    "predictor=rls": "predictor RLS has no fast step",
-    "predictor@predictors.motiv=rls": "predictors.motiv RLS has no fast step",
+    "predictor=ensemble": "predictor Ensemble has no fast step",
+    "predictor@predictors.motiv=last_value": "predictors.motiv LastValue has no fast step",
+    "predictor@predictors.motiv=rls": "predictors.motiv RLS differs from Πm's Prototype",
     "predictors.s.capacity=50": "predictors capacity differs between Πs and Πmotiv",
     "actuation.generator._target_=selfdev_torch.actuation.CandidateGenerator": "actuation generator",
     "+motivation.novelty=1": "motivation key novelty is not implemented there",
@@ -133,13 +134,13 @@ def test_what_the_fast_step_does_not_implement_runs_eagerly(make_cfg, override):
 
 
 def test_an_unsupported_run_says_why_and_runs_eagerly(make_cfg, capsys, tmp_path):
-    why = "predictor RLS has no fast step (only Prototype, Elman, GRU, LSTM, MLP; all alike)"
-    cfg = make_cfg("predictor=rls", "compile=true", agents=1)
+    why = "predictor LastValue has no fast step (only Prototype, RLS, Elman, GRU, LSTM, MLP)"
+    cfg = make_cfg("predictor=last_value", "compile=true", agents=1)
     agent, env, _ = build(cfg)
     simulation = simulation_for(cfg, agent, env)
     assert type(simulation) is Simulation and simulation.step_kind == f"eager: {why}"
     assert capsys.readouterr().err.strip().splitlines() == [f"compile: {why}; runs eagerly"]
-    cfg = make_cfg("predictor=rls", steps=3, agents=1)  # auto: metrics.json
+    cfg = make_cfg("predictor=last_value", steps=3, agents=1)  # auto: metrics.json
     run(cfg, tmp_path / "run")
     assert json.loads((tmp_path / "run" / "metrics.json").read_text())["step"] == f"eager: {why}"
     assert capsys.readouterr().err == ""

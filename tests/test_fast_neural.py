@@ -119,9 +119,9 @@ UNSUPPORTED = {
     "predictor=elman predictor.bptt=2": "predictor bptt=2 is not implemented there (only 1)",
     f"predictor=elman {SGD}": "predictor optimizer SGD is not implemented there",
     "predictor=mlp predictor@predictors.motiv=elman": "predictors.motiv Elman differs from Πm's MLP",
-    "predictor=elman predictor@predictors.s=prototype": "predictor Elman has no fast step",
+    "predictor=elman predictor@predictors.s=prototype": "predictors.s Prototype differs from Πm's Elman",
     "predictor=gru predictor.bptt=3": "predictor bptt=3 is not implemented there",
-    "predictor=lstm predictor@predictors.m=rls": "predictors.m RLS has no fast step",
+    "predictor=lstm predictor@predictors.m=rls": "predictor LSTM differs from Πm's RLS",
     "predictor=elman +predictor.nesterov=true": "predictor key nesterov is not implemented there",
 }
 

@@ -23,6 +23,10 @@ def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
         from selfdev_torch.fast.neural import FastNeuralSimulation
 
         return FastNeuralSimulation(agent, env, compiled=compiles(mode, cfg.steps, agent.agents))
+    if reason is None and kind(agent) == "rls":
+        from selfdev_torch.fast.rls import FastRLSSimulation
+
+        return FastRLSSimulation(agent, env)
     if reason is None:
         from selfdev_torch.fast.prototype import FastSimulation
 

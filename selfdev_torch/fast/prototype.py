@@ -51,8 +51,12 @@ class FastSimulation(Simulation):
         generator = agent.actuation.generator
         # a grid's candidates are the same every step: expanded once, read only
         self.grid = generator.generate(agent.agents, agent.rng) if type(generator) is GridCandidates else None
-        m, motiv = agent.predictors.m, agent.predictors.motiv
-        self.shared_m = all(getattr(m, field) == getattr(motiv, field) for field in SHARED)
+        self.shared_m = self._shares_m()
+
+    def _shares_m(self) -> bool:
+        """Whether Πm's memory is configured as Πmotiv's, so that it fills alike (module doc)."""
+        m, motiv = self.agent.predictors.m, self.agent.predictors.motiv
+        return all(getattr(m, field) == getattr(motiv, field) for field in SHARED)
 
     def reset(self) -> None:
         super().reset()
@@ -71,7 +75,7 @@ class FastSimulation(Simulation):
         return row
 
     def _act(self) -> tuple[Tensor, Tensor, Tensor]:
-        """:meth:`Agent.act` for stateless prototype devices."""
+        """:meth:`Agent.act` for stateless devices."""
         a, actuation = self.agent, self.agent.actuation
         commands = self.grid if self.grid is not None else actuation.generator.generate(a.agents, a.rng)
         copies = None
@@ -85,14 +89,16 @@ class FastSimulation(Simulation):
         choice = actuation.select(returns, self._lottery(a.rng, commands.shape[1]), copies)
         agent = self.agent_index
         command, expected = commands[agent, choice], returns[agent, choice]
-        if a.sm_previous is None:
-            error_m = torch.ones(a.agents, device=a.device)
-        else:
-            pm = a.predictors.m
-            found = self.found_sm if self.shared_m and self.kept else pm.search(a.sm_previous)
-            error_m = pm.learn_from(a.sm_previous, command, found)
+        error_m = torch.ones(a.agents, device=a.device) if a.sm_previous is None else self._learn_m(command)
         a.sm = torch.cat([command, a.s], dim=-1)
         return a.normalisation.motor_units(command), expected, error_m
+
+    def _learn_m(self, command: Tensor) -> Tensor:
+        """Πm's learn of ``SM(t−1) → M(t)`` (eq 12); returns its error."""
+        a = self.agent
+        pm = a.predictors.m
+        found = self.found_sm if self.shared_m and self.kept else pm.search(a.sm_previous)
+        return pm.learn_from(a.sm_previous, command, found)
 
     def _lottery(self, rng: AgentRNG, count: int) -> Lookahead:
         """The selection's stream, its draws made many steps at a time."""

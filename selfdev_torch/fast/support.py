@@ -2,10 +2,11 @@
 
 The fast steps rely on facts about the parts. The prototype step
 (:mod:`selfdev_torch.fast.prototype`): the predictors are stateless prototype memories and Πs
-and Πmotiv hold the same inputs. The neural step (:mod:`selfdev_torch.fast.neural`): the three
-devices are Elman networks with ``bptt = 1`` or MLPs, trained by the default Adam(W). Both: the
-motivation reads Πs's error. A part or key not listed here may break one of them, so it runs
-eagerly.
+and Πmotiv hold the same inputs. The RLS step (:mod:`selfdev_torch.fast.rls`): the three
+devices are RLS (stateless; ``P`` depends on the inputs alone). The neural step
+(:mod:`selfdev_torch.fast.neural`): the three devices are Elman networks with ``bptt = 1`` or
+MLPs, trained by the default Adam(W). All: the three devices are of one kind and the motivation
+reads Πs's error. A part or key not listed here may break one of them, so it runs eagerly.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from selfdev_torch.agent import Agent
 from selfdev_torch.envs import LightScene, NoisyTV, SinusoidalLight
 from selfdev_torch.envs.base import Environment
 from selfdev_torch.motivation import Motivation
-from selfdev_torch.predictors import GRU, LSTM, MLP, Elman, Prototype
+from selfdev_torch.predictors import GRU, LSTM, MLP, RLS, Elman, Prototype
 from selfdev_torch.predictors.base import DEVICES
 from selfdev_torch.reward import Reward
 from selfdev_torch.types import ConfigError
@@ -64,6 +65,9 @@ NEURAL = (Elman, GRU, LSTM, MLP)  # the neural step's predictors (fast/neural.py
 NEURAL_KEYS = HYDRA | {"hidden", "lr", "weight_decay", "optimizer", "bptt", "standardise", "inputs"}
 NEURAL_KEYS |= {"replay", "replay_updates", "replay_batch", "warmup"}
 NEURAL_KEYS |= {"betas", "eps", "clip", "context", "moments_window"}
+RLS_KEYS = HYDRA | {"forgetting", "delta"}
+FAST = (Prototype, RLS, *NEURAL)  # the predictors with a fast step, three of one kind
+KEYS: dict[type, set[str]] = {Prototype: PROTOTYPE_KEYS, RLS: RLS_KEYS, MLP: NEURAL_KEYS | {"layers"}}
 OPTIMIZERS = (torch.optim.Adam, torch.optim.AdamW)  # the default optimizer (optimizer: null)
 # Adam's options the neural step implements, at these values (the default optimizer's)
 ADAM_FLAGS = {"amsgrad": False, "maximize": False, "capturable": False, "differentiable": False}
@@ -104,21 +108,30 @@ def _agent(agent: Agent) -> str | None:
 
 
 def kind(agent: Agent) -> str:
-    """Which fast step a supported run takes: ``"prototype"`` or ``"neural"``."""
-    return "neural" if isinstance(agent.predictors.m, NEURAL) else "prototype"
+    """Which fast step a supported run takes: ``"prototype"``, ``"rls"`` or ``"neural"``."""
+    m = agent.predictors.m
+    return "neural" if isinstance(m, NEURAL) else "rls" if isinstance(m, RLS) else "prototype"
 
 
 def _predictors(cfg: DictConfig, agent: Agent) -> str | None:
-    if all(type(p) in NEURAL for p in agent.predictors):
-        return _neural(cfg, agent)
+    m = type(agent.predictors.m)
     for name, predictor in zip(DEVICES, agent.predictors, strict=True):
         key, node = _predictor_node(cfg, name)
-        if type(predictor) is not Prototype:
-            name = type(predictor).__name__
-            return f"{key} {name} has no fast step (only Prototype, Elman, GRU, LSTM, MLP; all alike)"
-        extra = _extra_keys(node, PROTOTYPE_KEYS)
+        own = type(predictor)
+        if own not in FAST:
+            return f"{key} {own.__name__} has no fast step (only {_names(FAST)})"
+        if own is not m:
+            return f"{key} {own.__name__} differs from Πm's {m.__name__} (a fast step takes three alike)"
+        extra = _extra_keys(node, KEYS.get(own, NEURAL_KEYS))
         if extra:
             return f"{key} key {extra} is not implemented there"
+    if m in NEURAL:
+        return _neural(cfg, agent)
+    return _prototype(agent) if m is Prototype else None
+
+
+def _prototype(agent: Agent) -> str | None:
+    """The prototype step's condition: Πs's and Πmotiv's memories alike."""
     s, motiv = agent.predictors.s, agent.predictors.motiv
     for field in SHARED:
         if getattr(s, field) != getattr(motiv, field):
@@ -127,14 +140,9 @@ def _predictors(cfg: DictConfig, agent: Agent) -> str | None:
 
 
 def _neural(cfg: DictConfig, agent: Agent) -> str | None:
-    """The neural step's conditions: one kind of network, ``bptt = 1``, the default Adam(W)."""
+    """The neural step's conditions: ``bptt = 1``, the default Adam(W)."""
     for name, predictor in zip(DEVICES, agent.predictors, strict=True):
         key, node = _predictor_node(cfg, name)
-        if type(predictor) is not type(agent.predictors.m):
-            return f"{key} {type(predictor).__name__} differs from Πm's {type(agent.predictors.m).__name__}"
-        extra = _extra_keys(node, NEURAL_KEYS | ({"layers"} if type(predictor) is MLP else set()))
-        if extra:
-            return f"{key} key {extra} is not implemented there"
         if getattr(predictor, "bptt", 1) != 1:
             return f"{key} bptt={predictor.bptt} is not implemented there (only 1)"
         optimizer = predictor.optimizer

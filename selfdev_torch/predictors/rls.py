@@ -9,6 +9,8 @@ from selfdev_torch.predictors.base import Predictor, mean_abs_error
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import State, Tensor
 
+Update = tuple[Tensor, Tensor]  # an RLS update: the gain k (A, D+1, 1) and P after it (A, D+1, D+1)
+
 
 class RLS(Predictor):
     """``y = Wᵀ [x, 1]``, with ``W`` the exact (exponentially weighted) least-squares solution.
@@ -51,14 +53,26 @@ class RLS(Predictor):
         return self.features(x) @ self.W, state
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
-        phi = self.features(x)[:, :, None]  # (A, D+1, 1)
+        error, _ = self.learn_features(self.features(x)[:, :, None], target)
+        return error, state
+
+    def learn_features(
+        self, phi: Tensor, target: Tensor, update: Update | None = None
+    ) -> tuple[Tensor, Update]:
+        """:meth:`learn` of the features ``φ (A, D+1, 1)``; returns the error before it and the
+        update :meth:`update_of` made, or took as ``update`` (the fast step's: another device's on the
+        same ``φ`` from the same ``P``, so the same numbers)."""
         prediction = (phi.transpose(1, 2) @ self.W)[:, 0]  # (A, D_out)
-        p_phi = self.P @ phi  # (A, D+1, 1)
-        gain = p_phi / (self.forgetting + phi.transpose(1, 2) @ p_phi)  # (A, D+1, 1)
+        gain, self.P = self.update_of(phi) if update is None else update
         self.W = self.W + gain @ (target - prediction)[:, None, :]
+        return mean_abs_error(prediction, target), (gain, self.P)
+
+    def update_of(self, phi: Tensor) -> Update:
+        """The gain ``k (A, D+1, 1)`` of the features ``φ (A, D+1, 1)`` and the ``P`` after them."""
+        p_phi = self.P @ phi  # (A, D+1, 1)
+        gain = p_phi / (self.forgetting + phi.transpose(1, 2) @ p_phi)
         P = (self.P - gain @ p_phi.transpose(1, 2)) / self.forgetting
-        self.P = 0.5 * (P + P.transpose(1, 2))  # keep it symmetric against round-off
-        return mean_abs_error(prediction, target), state
+        return gain, 0.5 * (P + P.transpose(1, 2))  # kept symmetric against round-off
 
     def state_dict(self) -> dict:
         return {"P": self.P.clone(), "W": self.W.clone()}
