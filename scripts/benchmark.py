@@ -34,6 +34,7 @@ LOOPS = {
     # the paper's plain training with the default Adam: one update per pair, as the baseline trains
     "elman_plain": [*ELMAN, *(f"predictor.{key}={str(value).lower()}" for key, value in PLAIN.items())],
     "default": [],  # prototype x3, 7x7 grid, T=1
+    "rls": ["predictor=rls"],  # RLS x3 on the default loop (fast/rls.py); no goal set
 }
 # the speed goals, on a 2-core CPU: (loop, agents, threads) -> (agent-steps/s, times the baseline)
 GOALS = {

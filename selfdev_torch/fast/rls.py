@@ -68,10 +68,10 @@ class FastRLSSimulation(FastSimulation):
         total = torch.zeros(commands.shape[:2], device=commands.device)
         horizon = a.actuation.horizon
         for step in range(horizon):
-            motiv_hat = (phi @ pmotiv.W).clamp(0.0, 1.0)  # RLS.predict, clipped as the rollout clips
+            motiv_hat = torch.bmm(phi, pmotiv.W).clamp(0.0, 1.0)  # RLS.predict's product, clipped
             total = total + a.actuation.reward(motiv_hat, previous)
             if step + 1 < horizon:
-                s_hat, m_hat = (phi @ ps.W).clamp(0.0, 1.0), (phi @ pm.W).clamp(0.0, 1.0)
+                s_hat, m_hat = torch.bmm(phi, ps.W).clamp(0.0, 1.0), torch.bmm(phi, pm.W).clamp(0.0, 1.0)
                 previous, phi = motiv_hat, torch.cat([m_hat, s_hat, ones], dim=-1)
         return total
 

@@ -61,17 +61,18 @@ class RLS(Predictor):
     ) -> tuple[Tensor, Update]:
         """:meth:`learn` of the features ``φ (A, D+1, 1)``; returns the error before it and the
         update :meth:`update_of` made, or took as ``update`` (the fast step's: another device's on the
-        same ``φ`` from the same ``P``, so the same numbers)."""
-        prediction = (phi.transpose(1, 2) @ self.W)[:, 0]  # (A, D_out)
+        same ``φ`` from the same ``P``, so the same numbers). ``bmm``, not ``@``: the same kernel,
+        without ``matmul``'s five dispatched ops around it."""
+        prediction = torch.bmm(phi.transpose(1, 2), self.W)[:, 0]  # (A, D_out)
         gain, self.P = self.update_of(phi) if update is None else update
-        self.W = self.W + gain @ (target - prediction)[:, None, :]
+        self.W = self.W + torch.bmm(gain, (target - prediction)[:, None, :])
         return mean_abs_error(prediction, target), (gain, self.P)
 
     def update_of(self, phi: Tensor) -> Update:
         """The gain ``k (A, D+1, 1)`` of the features ``φ (A, D+1, 1)`` and the ``P`` after them."""
-        p_phi = self.P @ phi  # (A, D+1, 1)
-        gain = p_phi / (self.forgetting + phi.transpose(1, 2) @ p_phi)
-        P = (self.P - gain @ p_phi.transpose(1, 2)) / self.forgetting
+        p_phi = torch.bmm(self.P, phi)  # (A, D+1, 1)
+        gain = p_phi / (self.forgetting + torch.bmm(phi.transpose(1, 2), p_phi))
+        P = (self.P - torch.bmm(gain, p_phi.transpose(1, 2))) / self.forgetting
         return gain, 0.5 * (P + P.transpose(1, 2))  # kept symmetric against round-off
 
     def state_dict(self) -> dict:
