@@ -159,3 +159,18 @@ def test_mixed_devices_run_eagerly_and_say_which_differs(overrides):
     if known == overrides.split():
         simulation = simulation_for(cfg, agent, env)
         assert type(simulation) is Simulation and simulation.step_kind == f"eager: {reason}"
+
+
+@pytest.mark.slow
+def test_the_rls_trajectory_does_not_depend_on_the_thread_count():
+    """The thread tuner's premise (fast/threads.py) for the RLS step's bmm calls too."""
+    runs = []
+    for threads in (1, 2):
+        cfg = _cfg([*RLS3, "actuation.horizon=2"], 40, 64)
+        simulation = simulation_for(cfg, *build(cfg)[:2])
+        torch.set_num_threads(threads)
+        runs.append([simulation.step() for _ in range(cfg.steps)])
+    torch.set_num_threads(1)
+    assert type(simulation) is FastRLSSimulation
+    for t, (a, b) in enumerate(zip(*runs, strict=True)):
+        assert_identical(a, b, f"step {t}")
