@@ -89,7 +89,10 @@ SHORTFALLS = {
         "truly the best command on 62% of the steps probed at a limit (seed 5004), though a quarter "
         "of the distinct commands. Spreading the grid over the reach (actuation.near_limits: spread) "
         "helps a little; horizons of 2 and 3 leave every agent under 20% at a limit but hold the head "
-        "in one region (both_sides 14 and 16 of 32 at 1500 steps, seeds 5000–8000)."
+        "in one region (both_sides 14 and 16 of 32 at 1500 steps, seeds 5000–8000). Random shooting "
+        "(actuation=random) leaves 63 of 64 Elman agents (seeds 5000–12000) and 31 of 32 prototype "
+        "agents under 20% at a limit, but both_sides falls (51/64, 26/32): whatever frees the head "
+        "weakens the pull that also brings it back toward zero, and the head random-walks."
     ),
     ("familiarity", "covers_pan_range"): (
         "Seeking increases of F rewards repeating a recent transition, and a constant command repeats "

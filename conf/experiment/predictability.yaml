@@ -15,3 +15,6 @@ actuation:
                        # 27/32 -> 30/32; elman 1500 steps 26/32 -> 29/32, 3000 steps 28/32 -> 30/32. The
                        # cost: prototype heads 10-90% of the run at pan > 0, 31/32 -> 28/32 at 1500 steps
                        # (elman 23/32 -> 27/32); docs/comparison/online_training.md
+                       # The grid stays: random shooting (actuation=random) takes elman to 63/64 at most
+                       # 20% at a limit (seeds 5000-12000) and prototype to 31/32, but both sides to
+                       # 51/64 and 26/32 (grid 54/64, 28/32); docs/comparison/online_training.md
