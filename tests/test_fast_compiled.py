@@ -80,7 +80,7 @@ def _trained(overrides: list[str], steps: int, compile_value: str) -> dict:
     simulation = simulation_for(cfg, agent, env)
     if compile_value == "true":  # the functions torch.compile would trace, run as Python
         training = simulation.training
-        training.online, training.replay = training._online, training._replay
+        training.train = training._train
         rollout = agent.actuation.anticipate
         rollout.compiled = rollout.eager  # Actuation.anticipate, given the Tied devices
     torch.manual_seed(0)
@@ -89,13 +89,20 @@ def _trained(overrides: list[str], steps: int, compile_value: str) -> dict:
     return simulation.state_dict()
 
 
-@pytest.mark.parametrize("name", ["elman", "lstm, AdamW", "mlp, 2 layers, AdamW, running inputs"])
+# devices of other replay counts: Πmotiv's replay loop stops early, Πs has none
+UNEVEN = [*ELMAN, *(f"predictor@predictors.{d}=elman" for d in ["s", "motiv"])]
+UNEVEN += ["predictors.motiv.replay_updates=3", "predictors.s.replay=0"]
+
+
+@pytest.mark.parametrize("name", ["elman", "lstm, AdamW", "mlp, 2 layers, AdamW, running inputs", "uneven"])
 def test_the_compiled_training_is_the_eager_training_run_uncompiled(name):
-    """The graph's code (explicit weights, Adam's step sizes as tensors, the draws in the graph)
-    gives the eager step's weights within float32 rounding over 25 steps, warm-up and replay."""
+    """The graph's code (explicit weights, Adam's step sizes as tensors, the draws and the replay
+    loop in the graph) gives the eager step's weights within float32 rounding over 25 steps,
+    warm-up and replay."""
     from test_fast_neural import TRAININGS
 
-    overrides = [*TRAININGS[name], "predictor.warmup=10", "predictor.replay_batch=16"]
+    trainings = {**TRAININGS, "uneven": UNEVEN}
+    overrides = [*trainings[name], "predictor.warmup=10", "predictor.replay_batch=16"]
     eager, fused = _trained(overrides, 25, "auto"), _trained(overrides, 25, "true")
     close(eager["agent"]["predictors"], fused["agent"]["predictors"], "predictors", 1e-5)
 

@@ -24,6 +24,7 @@ import contextlib
 from typing import Any
 
 import torch
+from torch._higher_order_ops.scan import scan
 
 from selfdev_torch.actuation import Actuation
 from selfdev_torch.fast.neural import clipped, draws, forward, replays
@@ -104,59 +105,72 @@ class CompiledRollout:
 
 
 class CompiledTraining:
-    """The training of Πm, Πs and Πmotiv in a step as compiled graphs (module doc): one for the
-    three online updates, which also draws the replay rows, then one per replay update (the
-    same graph each time), the devices in lockstep. One graph for all ``1 + U`` updates would
-    be faster to call, but its C++ (1.9 MB for the default training) took gcc minutes.
+    """The training of Πm, Πs and Πmotiv in a step as one compiled graph (module doc): the three
+    online updates, the replay draws, then the ``replay_updates`` replay updates as a loop in
+    the graph (``scan``: its body is compiled once, not unrolled), the devices in lockstep;
+    the weights and moments are written back in place at its end.
 
-    Per device and update it takes: the pair ``x (A, B, D_in)``, ``target (A, B, D_out)``
-    (standardised) and ``state`` (the online update's), or the replay ring and drawn rows
-    ``(A, B)``; the weights and Adam's moments, updated in place; Adam's step size and bias
-    correction of the update (:func:`_device_args`).
+    Per device it takes: the pair ``x (A, B, D_in)``, ``target (A, B, D_out)`` (standardised)
+    and ``state`` of the online update, the replay ring and what its draw needs; the weights
+    and Adam's moments, updated in place; Adam's step size and bias correction of each update
+    (:func:`_device_args`).
     """
 
     def __init__(self, predictors: Devices) -> None:
         self.predictors = predictors
         self.hyper = [_hyper(p) for p in predictors]  # constants of the graph, read once
         self.updates = [p.replay_updates if replays(p) else 0 for p in predictors]
-        # each update's index as a tensor: a Python int would be a guard, and a graph each
-        self.indices = [torch.tensor([u], device=predictors.m.device) for u in range(1 + max(self.updates))]
-        self.online = _compile(self._online, predictors.m.device)
-        self.replay = _compile(self._replay, predictors.m.device)
+        self.train = _compile(self._train, predictors.m.device)
         self.checked = False  # called once on the run's tensors with its guards (_checked)
 
-    def _online(self, devices: list[dict[str, Any]]) -> list[list[Tensor]]:
-        """The online updates; returns each device's replay rows, one ``(A, B)`` per update."""
-        rows = []
-        for p, hyper, args in zip(self.predictors, self.hyper, devices, strict=True):
+    def _train(self, devices: list[dict[str, Any]]) -> None:
+        """The step's updates of the three devices, written back into their tensors."""
+        carry, replayed = [], {}
+        longest = max(self.updates)
+        for d, (p, hyper, args) in enumerate(zip(self.predictors, self.hyper, devices, strict=True)):
+            weights = [w.detach() for w in args["params"]]  # the carry: no autograd metadata
+            moments = (weights, list(args["avgs"]), list(args["squares"]))
             batch = (args["x"], args["target"], args["state"])
-            _update(p, hyper, batch, args, self.indices[0])
-            drawn = [] if args["draw"] is None else _rows(p, *args["draw"]).unbind(1)
-            rows.append([r.clone() for r in drawn])  # contiguous, so every update's graph is the same
-        return rows
+            carry.append(_update(p, hyper, batch, moments, args["sizes"][0], args["roots"][0]))
+            if args["draw"] is not None:  # each device's updates as many as the longest's (repeated)
+                replay = (_rows(p, *args["draw"]).movedim(1, 0), args["sizes"][1:], args["roots"][1:])
+                replayed[d] = [_padded(x, longest) for x in replay]
+        if replayed:
+            index = torch.arange(longest, device=self.predictors.m.device)
+            final, _ = scan(
+                lambda c, x: self._replay(devices, list(replayed), c, x),
+                [carry[d] for d in replayed],
+                (index, list(replayed.values())),
+            )
+            for d, moments in zip(replayed, final, strict=True):
+                carry[d] = moments
+        for args, (weights, avgs, squares) in zip(devices, carry, strict=True):
+            for into, values in ((args["params"], weights), (args["avgs"], avgs), (args["squares"], squares)):
+                torch._foreach_copy_(into, values)
 
-    def _replay(
-        self, active: tuple[int, ...], devices: list[dict[str, Any]], rows: list[Tensor], update: Tensor
-    ) -> None:
-        """Replay update ``update`` of the devices ``active`` (those with that many)."""
-        for d, row in zip(active, rows, strict=True):
-            p, args = self.predictors[d], devices[d]
-            _update(p, self.hyper[d], draws(p, row[:, None], args["memory"])[0], args, update)
+    def _replay(self, devices: list[dict[str, Any]], active: list[int], carry: list, x: tuple) -> tuple:
+        """One replay update of the devices ``active``: ``scan``'s body (pure: new tensors).
+        A device with fewer replay updates than the longest keeps its weights past its own."""
+        index, per_device = x
+        moments = []
+        for d, before, (row, size, root) in zip(active, carry, per_device, strict=True):
+            p = self.predictors[d]
+            batch = draws(p, row[:, None], devices[d]["memory"])[0]
+            after = _update(p, self.hyper[d], batch, before, size, root)
+            if self.updates[d] < max(self.updates):
+                done = index >= self.updates[d]
+                after = _unless(done, after, before)
+            moments.append(after)
+        return moments, index.clone()
 
     def warm(self) -> None:
-        """Compiles the graphs on placeholders of the run's shapes (nothing of the run changes)."""
-        self._run(list(map(_placeholders, self.predictors)))
+        """Compiles the graph on placeholders of the run's shapes (nothing of the run changes)."""
+        self.train(list(map(_placeholders, self.predictors)))
 
     def __call__(self, devices: list[dict[str, Any]]) -> None:
         with _checked(self.checked):
-            self._run(devices)
+            self.train(devices)
         self.checked = True
-
-    def _run(self, devices: list[dict[str, Any]]) -> None:
-        rows = self.online(devices)
-        for update in range(max(self.updates)):
-            active = tuple(d for d, count in enumerate(self.updates) if update < count)
-            self.replay(active, devices, [rows[d][update] for d in active], self.indices[update + 1])
 
     @staticmethod
     def args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State) -> dict:
@@ -165,21 +179,32 @@ class CompiledTraining:
         return _device_args(p, x, target, state)
 
 
-def _update(p: NeuralPredictor, hyper: tuple[float, ...], batch: tuple, args: dict, update: Tensor) -> None:
-    """Update ``update`` (0: the online one) of device ``p`` on ``batch``: forward, hand
-    gradient, clip, Adam(W)."""
-    weights = dict(zip(p.params, args["params"], strict=True))
+def _padded(x: Tensor, length: int) -> Tensor:
+    """``x`` along its first dimension to ``length``, its last entry repeated."""
+    return x if len(x) == length else torch.cat([x, x[-1:].expand(length - len(x), *x.shape[1:])])
+
+
+Moments = tuple[list[Tensor], list[Tensor], list[Tensor]]  # weights, Adam's averages and squares
+
+
+def _unless(done: Tensor, after: Moments, before: Moments) -> Moments:
+    """``after``, or ``before`` where ``done`` (a device past its last replay update)."""
+    weights, avgs, squares = (
+        [torch.where(done, b, a) for a, b in zip(new, old, strict=True)]
+        for new, old in zip(after, before, strict=True)
+    )
+    return weights, avgs, squares
+
+
+def _update(
+    p: NeuralPredictor, hyper: tuple[float, ...], batch: tuple, moments: Moments, size: Tensor, root: Tensor
+) -> Moments:
+    """One update of device ``p`` on ``batch``: forward, hand gradient, clip, Adam(W); returns
+    the new weights and moments."""
+    weights = dict(zip(p.params, moments[0], strict=True))
     inputs, targets, before = batch
     grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
-    _adam(
-        hyper,
-        args["params"],
-        grads,
-        args["avgs"],
-        args["squares"],
-        args["sizes"].index_select(0, update)[0],  # (not [update]: data-dependent in a graph)
-        args["roots"].index_select(0, update)[0],
-    )
+    return _adam(hyper, *moments, grads, size, root)
 
 
 def _hyper(p: NeuralPredictor) -> tuple[float, float, float, float, float]:
@@ -259,18 +284,23 @@ def _rows(p: NeuralPredictor, key: Tensor, salt: Tensor, kept: Tensor) -> Tensor
 def _adam(
     hyper: tuple[float, ...],
     params: list[Tensor],
-    grads: list[Tensor],
     avgs: list[Tensor],
     squares: list[Tensor],
+    grads: list[Tensor],
     size: Tensor,
     root: Tensor,
-) -> None:
-    """One Adam(W) update (``_single_tensor_adam``'s arithmetic) with the step size
+) -> Moments:
+    """One Adam(W) update (``_single_tensor_adam``'s arithmetic, out of place) with the step size
     ``size = −lr / (1 − β1^t)`` and ``root = √(1 − β2^t)`` given as tensors (one graph for every t)."""
     lr, beta1, beta2, eps, decay = hyper
+    news: Moments = ([], [], [])
     for param, grad, avg, square in zip(params, grads, avgs, squares, strict=True):
         if decay != 0:
-            param.mul_(1 - lr * decay)
-        avg.lerp_(grad, 1 - beta1)
-        square.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
-        param.add_(size * (avg / (square.sqrt() / root + eps)))
+            param = param * (1 - lr * decay)
+        avg = avg.lerp(grad, 1 - beta1)
+        square = (square * beta2).addcmul(grad, grad, value=1 - beta2)
+        for into, value in zip(
+            news, (param + size * (avg / (square.sqrt() / root + eps)), avg, square), strict=True
+        ):
+            into.append(value)
+    return news
