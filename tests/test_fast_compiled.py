@@ -72,15 +72,16 @@ def test_the_replay_draws_in_the_graph_are_the_streams_own(make_cfg):
     assert p.rng._counter == twin._counter  # the stream advanced as the eager draw advances it
 
 
-def _trained(overrides: list[str], steps: int, compile_value: str) -> dict:
-    """The state after ``steps`` steps with ``compile_value``, the compiled path run uncompiled."""
+def _trained(overrides: list[str], steps: int, compile_value: str, unrolled: bool = False) -> dict:
+    """The state after ``steps`` steps with ``compile_value``, the compiled path run uncompiled
+    (``unrolled``: its replay loop as CUDA runs it)."""
     cfg = _cfg(overrides, steps, 3)
     cfg.compile = compile_value
     agent, env, _ = build(cfg)
     simulation = simulation_for(cfg, agent, env)
     if compile_value == "true":  # the functions torch.compile would trace, run as Python
         training = simulation.training
-        training.train = training._train
+        training.train, training.unrolled = training._train, unrolled
         rollout = agent.actuation.anticipate
         rollout.compiled = rollout.eager  # Actuation.anticipate, given the Tied devices
     torch.manual_seed(0)
@@ -105,6 +106,8 @@ def test_the_compiled_training_is_the_eager_training_run_uncompiled(name):
     overrides = [*trainings[name], "predictor.warmup=10", "predictor.replay_batch=16"]
     eager, fused = _trained(overrides, 25, "auto"), _trained(overrides, 25, "true")
     close(eager["agent"]["predictors"], fused["agent"]["predictors"], "predictors", 1e-5)
+    if name == "uneven":  # CUDA's unrolled loop (its slices laid out otherwise: the same within rounding)
+        close(fused, _trained(overrides, 25, "true", unrolled=True), "unrolled", 1e-5)
 
 
 @pytest.mark.parametrize(

@@ -37,6 +37,12 @@ from selfdev_torch.types import State, Tensor
 # call here, a third of a replay update's call) repeat dynamo's guards, which run before it
 # (:func:`_checked`); without them one agent's compiled step measured about 9% faster
 CPU_OPTIONS: dict[str, Any] = {"size_asserts": False, "alignment_asserts": False}
+# inductor's persistent caches skip a graph with a loop (scan, lowered to while_loop) as a
+# precaution, although the loop's body is a subgraph hashed into the key as other subgraphs
+# (invoke_subgraph's) are: without this, every process compiled the training anew (60-90 s)
+CPU_OPTIONS["unsafe_marked_cacheable_functions"] = {
+    f"torch.ops.higher_order.{name}": torch.__version__ for name in ("scan", "while_loop")
+}
 
 
 def _compile(function: Any, device: torch.device) -> Any:
@@ -107,8 +113,11 @@ class CompiledRollout:
 class CompiledTraining:
     """The training of Πm, Πs and Πmotiv in a step as one compiled graph (module doc): the three
     online updates, the replay draws, then the ``replay_updates`` replay updates as a loop in
-    the graph (``scan``: its body is compiled once, not unrolled), the devices in lockstep;
-    the weights and moments are written back in place at its end.
+    the graph (``scan``: its body is compiled once, not unrolled), the devices in lockstep.
+    The loop carries the weights and Adam's moments of the three devices as one tensor
+    ``(3, A, n)`` (:func:`_flat`; a graph allocates each output, and a carry of 54 weight
+    tensors made the allocations the body's largest cost); they are written back in place at
+    the end.
 
     Per device it takes: the pair ``x (A, B, D_in)``, ``target (A, B, D_out)`` (standardised)
     and ``state`` of the online update, the replay ring and what its draw needs; the weights
@@ -120,6 +129,8 @@ class CompiledTraining:
         self.predictors = predictors
         self.hyper = [_hyper(p) for p in predictors]  # constants of the graph, read once
         self.updates = [p.replay_updates if replays(p) else 0 for p in predictors]
+        # on CUDA the loop is unrolled: a graph with a loop is not captured as a CUDA graph
+        self.unrolled = predictors.m.device.type == "cuda"
         self.train = _compile(self._train, predictors.m.device)
         self.checked = False  # called once on the run's tensors with its guards (_checked)
 
@@ -127,41 +138,51 @@ class CompiledTraining:
         """The step's updates of the three devices, written back into their tensors."""
         carry, replayed = [], {}
         longest = max(self.updates)
-        for d, (p, hyper, args) in enumerate(zip(self.predictors, self.hyper, devices, strict=True)):
-            weights = [w.detach() for w in args["params"]]  # the carry: no autograd metadata
-            moments = (weights, list(args["avgs"]), list(args["squares"]))
+        for d, (p, args) in enumerate(zip(self.predictors, devices, strict=True)):
+            moments = torch.stack([_flat(args[key]) for key in ("params", "avgs", "squares")])
             batch = (args["x"], args["target"], args["state"])
-            carry.append(_update(p, hyper, batch, moments, args["sizes"][0], args["roots"][0]))
+            carry.append(self._update(d, batch, moments, args["sizes"][0], args["roots"][0]))
             if args["draw"] is not None:  # each device's updates as many as the longest's (repeated)
                 replay = (_rows(p, *args["draw"]).movedim(1, 0), args["sizes"][1:], args["roots"][1:])
                 replayed[d] = [_padded(x, longest) for x in replay]
         if replayed:
             index = torch.arange(longest, device=self.predictors.m.device)
-            final, _ = scan(
-                lambda c, x: self._replay(devices, list(replayed), c, x),
-                [carry[d] for d in replayed],
+            widths = [carry[d].shape[-1] for d in replayed]
+            final = _loop(
+                lambda c, x: self._replay(devices, list(replayed), widths, c, x),
+                torch.cat([carry[d] for d in replayed], -1),
                 (index, list(replayed.values())),
+                unrolled=self.unrolled,
             )
-            for d, moments in zip(replayed, final, strict=True):
+            for d, moments in zip(replayed, final.split(widths, -1), strict=True):
                 carry[d] = moments
-        for args, (weights, avgs, squares) in zip(devices, carry, strict=True):
-            for into, values in ((args["params"], weights), (args["avgs"], avgs), (args["squares"], squares)):
-                torch._foreach_copy_(into, values)
+        for args, moments in zip(devices, carry, strict=True):
+            for key, flat in zip(("params", "avgs", "squares"), moments, strict=True):
+                torch._foreach_copy_(args[key], _unflat(flat, args[key]))
 
-    def _replay(self, devices: list[dict[str, Any]], active: list[int], carry: list, x: tuple) -> tuple:
+    def _replay(
+        self, devices: list[dict[str, Any]], active: list[int], widths: list[int], carry: Tensor, x: tuple
+    ) -> tuple[Tensor, Tensor]:
         """One replay update of the devices ``active``: ``scan``'s body (pure: new tensors).
         A device with fewer replay updates than the longest keeps its weights past its own."""
         index, per_device = x
         moments = []
-        for d, before, (row, size, root) in zip(active, carry, per_device, strict=True):
-            p = self.predictors[d]
-            batch = draws(p, row[:, None], devices[d]["memory"])[0]
-            after = _update(p, self.hyper[d], batch, before, size, root)
+        for d, before, (row, size, root) in zip(active, carry.split(widths, -1), per_device, strict=True):
+            batch = draws(self.predictors[d], row[:, None], devices[d]["memory"])[0]
+            after = self._update(d, batch, before, size, root)
             if self.updates[d] < max(self.updates):
-                done = index >= self.updates[d]
-                after = _unless(done, after, before)
+                after = torch.where(index >= self.updates[d], before, after)
             moments.append(after)
-        return moments, index.clone()
+        return torch.cat(moments, -1), index.clone()
+
+    def _update(self, d: int, batch: tuple, moments: Tensor, size: Tensor, root: Tensor) -> Tensor:
+        """One update of device ``d`` on ``batch``: forward, hand gradient, clip, Adam(W), on
+        its weights and moments ``(3, A, n)``; returns the new ones."""
+        p = self.predictors[d]
+        weights = dict(zip(p.params, _unflat(moments[0], list(p.params.values())), strict=True))
+        inputs, targets, before = batch
+        grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
+        return _adam(self.hyper[d], moments, _flat(grads), size, root)
 
     def warm(self) -> None:
         """Compiles the graph on placeholders of the run's shapes (nothing of the run changes)."""
@@ -179,32 +200,31 @@ class CompiledTraining:
         return _device_args(p, x, target, state)
 
 
+def _loop(body: Any, carry: Tensor, xs: Any, unrolled: bool) -> Tensor:
+    """``carry`` after ``body(carry, x)`` for each ``x`` of ``xs`` along its first dimension:
+    ``scan`` (one body in the graph) or, ``unrolled``, a Python loop (one body per ``x``)."""
+    if not unrolled:
+        return scan(body, carry, xs)[0]
+    index = xs[0]
+    for u in range(len(index)):
+        carry = body(carry, torch.utils._pytree.tree_map(lambda x, u=u: x[u], xs))[0]
+    return carry
+
+
+def _flat(tensors: list[Tensor]) -> Tensor:
+    """Per-agent tensors ``(A, ...)`` as one ``(A, n)``, each agent's values in a row."""
+    return torch.cat([t.detach().reshape(t.shape[0], -1) for t in tensors], -1)
+
+
+def _unflat(flat: Tensor, like: list[Tensor]) -> list[Tensor]:
+    """:func:`_flat` undone: views of ``flat (A, n)`` shaped as ``like``."""
+    parts = flat.split([t[0].numel() for t in like], -1)
+    return [part.view(t.shape) for part, t in zip(parts, like, strict=True)]
+
+
 def _padded(x: Tensor, length: int) -> Tensor:
     """``x`` along its first dimension to ``length``, its last entry repeated."""
     return x if len(x) == length else torch.cat([x, x[-1:].expand(length - len(x), *x.shape[1:])])
-
-
-Moments = tuple[list[Tensor], list[Tensor], list[Tensor]]  # weights, Adam's averages and squares
-
-
-def _unless(done: Tensor, after: Moments, before: Moments) -> Moments:
-    """``after``, or ``before`` where ``done`` (a device past its last replay update)."""
-    weights, avgs, squares = (
-        [torch.where(done, b, a) for a, b in zip(new, old, strict=True)]
-        for new, old in zip(after, before, strict=True)
-    )
-    return weights, avgs, squares
-
-
-def _update(
-    p: NeuralPredictor, hyper: tuple[float, ...], batch: tuple, moments: Moments, size: Tensor, root: Tensor
-) -> Moments:
-    """One update of device ``p`` on ``batch``: forward, hand gradient, clip, Adam(W); returns
-    the new weights and moments."""
-    weights = dict(zip(p.params, moments[0], strict=True))
-    inputs, targets, before = batch
-    grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
-    return _adam(hyper, *moments, grads, size, root)
 
 
 def _hyper(p: NeuralPredictor) -> tuple[float, float, float, float, float]:
@@ -281,26 +301,14 @@ def _rows(p: NeuralPredictor, key: Tensor, salt: Tensor, kept: Tensor) -> Tensor
     return bits.reshape(p.agents, p.replay_updates, p.replay_batch) % kept
 
 
-def _adam(
-    hyper: tuple[float, ...],
-    params: list[Tensor],
-    avgs: list[Tensor],
-    squares: list[Tensor],
-    grads: list[Tensor],
-    size: Tensor,
-    root: Tensor,
-) -> Moments:
-    """One Adam(W) update (``_single_tensor_adam``'s arithmetic, out of place) with the step size
-    ``size = −lr / (1 − β1^t)`` and ``root = √(1 − β2^t)`` given as tensors (one graph for every t)."""
+def _adam(hyper: tuple[float, ...], moments: Tensor, grad: Tensor, size: Tensor, root: Tensor) -> Tensor:
+    """One Adam(W) update (``_single_tensor_adam``'s arithmetic, out of place) of the weights,
+    averages and squares ``moments (3, ...)`` with the step size ``size = −lr / (1 − β1^t)`` and
+    ``root = √(1 − β2^t)`` given as tensors (one graph for every t); returns the new ones."""
     lr, beta1, beta2, eps, decay = hyper
-    news: Moments = ([], [], [])
-    for param, grad, avg, square in zip(params, grads, avgs, squares, strict=True):
-        if decay != 0:
-            param = param * (1 - lr * decay)
-        avg = avg.lerp(grad, 1 - beta1)
-        square = (square * beta2).addcmul(grad, grad, value=1 - beta2)
-        for into, value in zip(
-            news, (param + size * (avg / (square.sqrt() / root + eps)), avg, square), strict=True
-        ):
-            into.append(value)
-    return news
+    param, avg, square = moments
+    if decay != 0:
+        param = param * (1 - lr * decay)
+    avg = avg.lerp(grad, 1 - beta1)
+    square = (square * beta2).addcmul(grad, grad, value=1 - beta2)
+    return torch.stack([param + size * (avg / (square.sqrt() / root + eps)), avg, square])
