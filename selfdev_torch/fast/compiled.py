@@ -3,9 +3,9 @@
 - :class:`CompiledRollout`: the anticipation over candidates × horizon (eq 15,
   :meth:`Actuation.anticipate` itself, traced), with the warm-up's tie as a tensor so that one
   graph serves the whole run.
-- :class:`CompiledTraining`: the three devices' training of a step (eq 12-14, bptt = 1): a
-  graph for the online updates (and the replay draws), then a graph for one replay update,
-  called ``replay_updates`` times; each update a forward, the hand gradient of
+- :class:`CompiledTraining`: the three devices' training of a step (eq 12-14, bptt = 1) as
+  one graph: the online updates, then the ``replay_updates`` replay updates as a loop in the
+  graph (``scan``); each update a forward, the hand gradient of
   :mod:`selfdev_torch.fast.neural` and one Adam(W) update, the devices in lockstep. Its
   arguments are explicit tensors, so a first call on placeholders compiles it in the first
   step (``compile_s``), before Πm has its first pair.
@@ -129,6 +129,9 @@ class CompiledTraining:
         self.predictors = predictors
         self.hyper = [_hyper(p) for p in predictors]  # constants of the graph, read once
         self.updates = [p.replay_updates if replays(p) else 0 for p in predictors]
+        # the weights' shapes (the graph reads the weights from its arguments alone: read through
+        # p.params too, they would be inputs twice, and a graph apart from the placeholders')
+        self.shapes = [[w.shape for w in p.params.values()] for p in predictors]
         # on CUDA the loop is unrolled: a graph with a loop is not captured as a CUDA graph
         self.unrolled = predictors.m.device.type == "cuda"
         self.train = _compile(self._train, predictors.m.device)
@@ -158,7 +161,7 @@ class CompiledTraining:
                 carry[d] = moments
         for args, moments in zip(devices, carry, strict=True):
             for key, flat in zip(("params", "avgs", "squares"), moments, strict=True):
-                torch._foreach_copy_(args[key], _unflat(flat, args[key]))
+                torch._foreach_copy_(args[key], _unflat(flat, [w.shape for w in args[key]]))
 
     def _replay(
         self, devices: list[dict[str, Any]], active: list[int], widths: list[int], carry: Tensor, x: tuple
@@ -179,7 +182,7 @@ class CompiledTraining:
         """One update of device ``d`` on ``batch``: forward, hand gradient, clip, Adam(W), on
         its weights and moments ``(3, A, n)``; returns the new ones."""
         p = self.predictors[d]
-        weights = dict(zip(p.params, _unflat(moments[0], list(p.params.values())), strict=True))
+        weights = dict(zip(p.params, _unflat(moments[0], self.shapes[d]), strict=True))
         inputs, targets, before = batch
         grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
         return _adam(self.hyper[d], moments, _flat(grads), size, root)
@@ -216,10 +219,10 @@ def _flat(tensors: list[Tensor]) -> Tensor:
     return torch.cat([t.detach().reshape(t.shape[0], -1) for t in tensors], -1)
 
 
-def _unflat(flat: Tensor, like: list[Tensor]) -> list[Tensor]:
-    """:func:`_flat` undone: views of ``flat (A, n)`` shaped as ``like``."""
-    parts = flat.split([t[0].numel() for t in like], -1)
-    return [part.view(t.shape) for part, t in zip(parts, like, strict=True)]
+def _unflat(flat: Tensor, shapes: list[torch.Size]) -> list[Tensor]:
+    """:func:`_flat` undone: views of ``flat (A, n)`` of the ``shapes`` ``(A, ...)``."""
+    parts = flat.split([shape[1:].numel() for shape in shapes], -1)
+    return [part.view(shape) for part, shape in zip(parts, shapes, strict=True)]
 
 
 def _padded(x: Tensor, length: int) -> Tensor:
