@@ -21,6 +21,7 @@ behaviour is the same). The compiled kernels are kept in inductor's persistent c
 from __future__ import annotations
 
 import contextlib
+import math
 from typing import Any
 
 import torch
@@ -131,7 +132,7 @@ class CompiledTraining:
         self.updates = [p.replay_updates if replays(p) else 0 for p in predictors]
         # the weights' shapes (the graph reads the weights from its arguments alone: read through
         # p.params too, they would be inputs twice, and a graph apart from the placeholders')
-        self.shapes = [[w.shape for w in p.params.values()] for p in predictors]
+        self.shapes = [[tuple(w.shape) for w in p.params.values()] for p in predictors]
         # on CUDA the loop is unrolled: a graph with a loop is not captured as a CUDA graph
         self.unrolled = predictors.m.device.type == "cuda"
         self.train = _compile(self._train, predictors.m.device)
@@ -159,9 +160,9 @@ class CompiledTraining:
             )
             for d, moments in zip(replayed, final.split(widths, -1), strict=True):
                 carry[d] = moments
-        for args, moments in zip(devices, carry, strict=True):
+        for args, shapes, moments in zip(devices, self.shapes, carry, strict=True):
             for key, flat in zip(("params", "avgs", "squares"), moments, strict=True):
-                torch._foreach_copy_(args[key], _unflat(flat, [w.shape for w in args[key]]))
+                torch._foreach_copy_(args[key], _unflat(flat, shapes))
 
     def _replay(
         self, devices: list[dict[str, Any]], active: list[int], widths: list[int], carry: Tensor, x: tuple
@@ -219,9 +220,9 @@ def _flat(tensors: list[Tensor]) -> Tensor:
     return torch.cat([t.detach().reshape(t.shape[0], -1) for t in tensors], -1)
 
 
-def _unflat(flat: Tensor, shapes: list[torch.Size]) -> list[Tensor]:
+def _unflat(flat: Tensor, shapes: list[tuple[int, ...]]) -> list[Tensor]:
     """:func:`_flat` undone: views of ``flat (A, n)`` of the ``shapes`` ``(A, ...)``."""
-    parts = flat.split([shape[1:].numel() for shape in shapes], -1)
+    parts = flat.split([math.prod(shape[1:]) for shape in shapes], -1)
     return [part.view(shape) for part, shape in zip(parts, shapes, strict=True)]
 
 
