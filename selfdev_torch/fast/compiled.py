@@ -139,30 +139,30 @@ class CompiledTraining:
         self.checked = False  # called once on the run's tensors with its guards (_checked)
 
     def _train(self, devices: list[dict[str, Any]]) -> None:
-        """The step's updates of the three devices, written back into their tensors."""
-        carry, replayed = [], {}
+        """The step's updates of the three devices, made in their tensors."""
+        replayed = {}
         longest = max(self.updates)
         for d, (p, args) in enumerate(zip(self.predictors, devices, strict=True)):
-            moments = torch.stack([_flat(args[key]) for key in ("params", "avgs", "squares")])
-            batch = (args["x"], args["target"], args["state"])
-            carry.append(self._update(d, batch, moments, args["sizes"][0], args["roots"][0]))
+            weights = dict(zip(p.params, args["params"], strict=True))
+            grads = clipped(p, forward(p, args["x"], args["state"], weights), args["target"], weights)
+            _adam_(self.hyper[d], args, grads, args["sizes"][0], args["roots"][0])
             if args["draw"] is not None:  # each device's updates as many as the longest's (repeated)
                 replay = (_rows(p, *args["draw"]).movedim(1, 0), args["sizes"][1:], args["roots"][1:])
                 replayed[d] = [_padded(x, longest) for x in replay]
-        if replayed:
-            index = torch.arange(longest, device=self.predictors.m.device)
-            widths = [carry[d].shape[-1] for d in replayed]
-            final = _loop(
-                lambda c, x: self._replay(devices, list(replayed), widths, c, x),
-                torch.cat([carry[d] for d in replayed], -1),
-                (index, list(replayed.values())),
-                unrolled=self.unrolled,
-            )
-            for d, moments in zip(replayed, final.split(widths, -1), strict=True):
-                carry[d] = moments
-        for args, shapes, moments in zip(devices, self.shapes, carry, strict=True):
-            for key, flat in zip(("params", "avgs", "squares"), moments, strict=True):
-                torch._foreach_copy_(args[key], _unflat(flat, shapes))
+        if not replayed:
+            return
+        index = torch.arange(longest, device=self.predictors.m.device)
+        carry = [torch.stack([_flat(devices[d][key]) for key in MOMENTS]) for d in replayed]
+        widths = [c.shape[-1] for c in carry]
+        final = _loop(
+            lambda c, x: self._replay(devices, list(replayed), widths, c, x),
+            torch.cat(carry, -1),
+            (index, list(replayed.values())),
+            unrolled=self.unrolled,
+        )
+        for d, moments in zip(replayed, final.split(widths, -1), strict=True):
+            for key, flat in zip(MOMENTS, moments, strict=True):
+                torch._foreach_copy_(devices[d][key], _unflat(flat, self.shapes[d]))
 
     def _replay(
         self, devices: list[dict[str, Any]], active: list[int], widths: list[int], carry: Tensor, x: tuple
@@ -213,6 +213,9 @@ def _loop(body: Any, carry: Tensor, xs: Any, unrolled: bool) -> Tensor:
     for u in range(len(index)):
         carry = body(carry, torch.utils._pytree.tree_map(lambda x, u=u: x[u], xs))[0]
     return carry
+
+
+MOMENTS = ("params", "avgs", "squares")  # a device's weights and Adam's moments, as _device_args names them
 
 
 def _flat(tensors: list[Tensor]) -> Tensor:
@@ -303,6 +306,18 @@ def _rows(p: NeuralPredictor, key: Tensor, salt: Tensor, kept: Tensor) -> Tensor
     (integer hashing: the same numbers as the eager draw)."""
     bits = draw_bits(key, salt, p.replay_updates * p.replay_batch)
     return bits.reshape(p.agents, p.replay_updates, p.replay_batch) % kept
+
+
+def _adam_(hyper: tuple[float, ...], args: dict, grads: list[Tensor], size: Tensor, root: Tensor) -> None:
+    """:func:`_adam` in place, on a device's weights and moments ``args`` (the online update,
+    outside the loop: no copies)."""
+    lr, beta1, beta2, eps, decay = hyper
+    for param, grad, avg, square in zip(args["params"], grads, args["avgs"], args["squares"], strict=True):
+        if decay != 0:
+            param.mul_(1 - lr * decay)
+        avg.lerp_(grad, 1 - beta1)
+        square.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+        param.add_(size * (avg / (square.sqrt() / root + eps)))
 
 
 def _adam(hyper: tuple[float, ...], moments: Tensor, grad: Tensor, size: Tensor, root: Tensor) -> Tensor:
