@@ -26,7 +26,9 @@ compile: auto        # auto/true: the fast step where the run's parts allow it (
                      # cache, 6 s from it; one agent ran 310 against 161 steps/s (3 ms a step saved, so
                      # 30,000 steps repay an empty cache; 324 against 155 since the guards are skipped,
                      # 3.4 ms, 27,000 steps); 1,024 agents 1,405 against 1,222 agent-steps/s
-                     # with default training and slower with the plain one (7,511 against 9,535). Other
+                     # with default training and slower with the plain one (7,511 against 9,535). With the
+                     # replay loop inside the training graph (load 2): 254 against 111 steps/s (5 ms a
+                     # step saved), compiling 78 s with an empty cache (15,000 steps), 6 s from it. Other
                      # runs stay on the exact uncompiled fast step, bit for bit the eager one
 threads: 1           # torch CPU threads, a ceiling: the loop uses one while more would be slower (README
                      # "Speed"); the per-step tensors are small, so 1 is fastest up to a few hundred agents

@@ -113,12 +113,11 @@ class CompiledRollout:
 
 class CompiledTraining:
     """The training of Πm, Πs and Πmotiv in a step as one compiled graph (module doc): the three
-    online updates, the replay draws, then the ``replay_updates`` replay updates as a loop in
-    the graph (``scan``: its body is compiled once, not unrolled), the devices in lockstep.
-    The loop carries the weights and Adam's moments of the three devices as one tensor
-    ``(3, A, n)`` (:func:`_flat`; a graph allocates each output, and a carry of 54 weight
-    tensors made the allocations the body's largest cost); they are written back in place at
-    the end.
+    online updates (in place), the replay draws, then the ``replay_updates`` replay updates
+    as a loop in the graph (``scan``: its body is compiled once, not unrolled), the devices in
+    lockstep. The loop carries the replaying devices' weights and Adam's moments as one tensor
+    ``(3, A, n)`` (:func:`_flat`; the body allocates each output, and a carry of 54 weight
+    tensors made the allocations its largest cost); they are written back in place at the end.
 
     Per device it takes: the pair ``x (A, B, D_in)``, ``target (A, B, D_out)`` (standardised)
     and ``state`` of the online update, the replay ring and what its draw needs; the weights
