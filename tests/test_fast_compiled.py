@@ -72,15 +72,16 @@ def test_the_replay_draws_in_the_graph_are_the_streams_own(make_cfg):
     assert p.rng._counter == twin._counter  # the stream advanced as the eager draw advances it
 
 
-def _trained(overrides: list[str], steps: int, compile_value: str) -> dict:
-    """The state after ``steps`` steps with ``compile_value``, the compiled path run uncompiled."""
+def _trained(overrides: list[str], steps: int, compile_value: str, unrolled: bool = False) -> dict:
+    """The state after ``steps`` steps with ``compile_value``, the compiled path run uncompiled
+    (``unrolled``: its replay loop as CUDA runs it)."""
     cfg = _cfg(overrides, steps, 3)
     cfg.compile = compile_value
     agent, env, _ = build(cfg)
     simulation = simulation_for(cfg, agent, env)
     if compile_value == "true":  # the functions torch.compile would trace, run as Python
         training = simulation.training
-        training.online, training.replay = training._online, training._replay
+        training.train, training.unrolled = training._train, unrolled
         rollout = agent.actuation.anticipate
         rollout.compiled = rollout.eager  # Actuation.anticipate, given the Tied devices
     torch.manual_seed(0)
@@ -89,15 +90,24 @@ def _trained(overrides: list[str], steps: int, compile_value: str) -> dict:
     return simulation.state_dict()
 
 
-@pytest.mark.parametrize("name", ["elman", "lstm, AdamW", "mlp, 2 layers, AdamW, running inputs"])
+# devices of other replay counts: Πmotiv's replay loop stops early, Πs has none
+UNEVEN = [*ELMAN, *(f"predictor@predictors.{d}=elman" for d in ["s", "motiv"])]
+UNEVEN += ["predictors.motiv.replay_updates=3", "predictors.s.replay=0"]
+
+
+@pytest.mark.parametrize("name", ["elman", "lstm, AdamW", "mlp, 2 layers, AdamW, running inputs", "uneven"])
 def test_the_compiled_training_is_the_eager_training_run_uncompiled(name):
-    """The graph's code (explicit weights, Adam's step sizes as tensors, the draws in the graph)
-    gives the eager step's weights within float32 rounding over 25 steps, warm-up and replay."""
+    """The graph's code (explicit weights, Adam's step sizes as tensors, the draws and the replay
+    loop in the graph) gives the eager step's weights within float32 rounding over 25 steps,
+    warm-up and replay."""
     from test_fast_neural import TRAININGS
 
-    overrides = [*TRAININGS[name], "predictor.warmup=10", "predictor.replay_batch=16"]
+    trainings = {**TRAININGS, "uneven": UNEVEN}
+    overrides = [*trainings[name], "predictor.warmup=10", "predictor.replay_batch=16"]
     eager, fused = _trained(overrides, 25, "auto"), _trained(overrides, 25, "true")
     close(eager["agent"]["predictors"], fused["agent"]["predictors"], "predictors", 1e-5)
+    if name == "uneven":  # CUDA's unrolled loop (its slices laid out otherwise: the same within rounding)
+        close(fused, _trained(overrides, 25, "true", unrolled=True), "unrolled", 1e-5)
 
 
 @pytest.mark.parametrize(

@@ -3,9 +3,9 @@
 - :class:`CompiledRollout`: the anticipation over candidates × horizon (eq 15,
   :meth:`Actuation.anticipate` itself, traced), with the warm-up's tie as a tensor so that one
   graph serves the whole run.
-- :class:`CompiledTraining`: the three devices' training of a step (eq 12-14, bptt = 1): a
-  graph for the online updates (and the replay draws), then a graph for one replay update,
-  called ``replay_updates`` times; each update a forward, the hand gradient of
+- :class:`CompiledTraining`: the three devices' training of a step (eq 12-14, bptt = 1) as
+  one graph: the online updates, then the ``replay_updates`` replay updates as a loop in the
+  graph (``scan``); each update a forward, the hand gradient of
   :mod:`selfdev_torch.fast.neural` and one Adam(W) update, the devices in lockstep. Its
   arguments are explicit tensors, so a first call on placeholders compiles it in the first
   step (``compile_s``), before Πm has its first pair.
@@ -21,9 +21,11 @@ behaviour is the same). The compiled kernels are kept in inductor's persistent c
 from __future__ import annotations
 
 import contextlib
+import math
 from typing import Any
 
 import torch
+from torch._higher_order_ops.scan import scan
 
 from selfdev_torch.actuation import Actuation
 from selfdev_torch.fast.neural import clipped, draws, forward, replays
@@ -36,6 +38,12 @@ from selfdev_torch.types import State, Tensor
 # call here, a third of a replay update's call) repeat dynamo's guards, which run before it
 # (:func:`_checked`); without them one agent's compiled step measured about 9% faster
 CPU_OPTIONS: dict[str, Any] = {"size_asserts": False, "alignment_asserts": False}
+# inductor's persistent caches skip a graph with a loop (scan, lowered to while_loop) as a
+# precaution, although the loop's body is a subgraph hashed into the key as other subgraphs
+# (invoke_subgraph's) are: without this, every process compiled the training anew (60-90 s)
+CPU_OPTIONS["unsafe_marked_cacheable_functions"] = {
+    f"torch.ops.higher_order.{name}": torch.__version__ for name in ("scan", "while_loop")
+}
 
 
 def _compile(function: Any, device: torch.device) -> Any:
@@ -104,59 +112,89 @@ class CompiledRollout:
 
 
 class CompiledTraining:
-    """The training of Πm, Πs and Πmotiv in a step as compiled graphs (module doc): one for the
-    three online updates, which also draws the replay rows, then one per replay update (the
-    same graph each time), the devices in lockstep. One graph for all ``1 + U`` updates would
-    be faster to call, but its C++ (1.9 MB for the default training) took gcc minutes.
+    """The training of Πm, Πs and Πmotiv in a step as one compiled graph (module doc): the three
+    online updates (in place), the replay draws, then the ``replay_updates`` replay updates
+    as a loop in the graph (``scan``: its body is compiled once, not unrolled), the devices in
+    lockstep. The loop carries the replaying devices' weights and Adam's moments as one tensor
+    ``(3, A, n)`` (:func:`_flat`; the body allocates each output, and a carry of 54 weight
+    tensors made the allocations its largest cost); they are written back in place at the end.
 
-    Per device and update it takes: the pair ``x (A, B, D_in)``, ``target (A, B, D_out)``
-    (standardised) and ``state`` (the online update's), or the replay ring and drawn rows
-    ``(A, B)``; the weights and Adam's moments, updated in place; Adam's step size and bias
-    correction of the update (:func:`_device_args`).
+    Per device it takes: the pair ``x (A, B, D_in)``, ``target (A, B, D_out)`` (standardised)
+    and ``state`` of the online update, the replay ring and what its draw needs; the weights
+    and Adam's moments, updated in place; Adam's step size and bias correction of each update
+    (:func:`_device_args`).
     """
 
     def __init__(self, predictors: Devices) -> None:
         self.predictors = predictors
         self.hyper = [_hyper(p) for p in predictors]  # constants of the graph, read once
         self.updates = [p.replay_updates if replays(p) else 0 for p in predictors]
-        # each update's index as a tensor: a Python int would be a guard, and a graph each
-        self.indices = [torch.tensor([u], device=predictors.m.device) for u in range(1 + max(self.updates))]
-        self.online = _compile(self._online, predictors.m.device)
-        self.replay = _compile(self._replay, predictors.m.device)
+        # the weights' shapes (the graph reads the weights from its arguments alone: read through
+        # p.params too, they would be inputs twice, and a graph apart from the placeholders')
+        self.shapes = [[tuple(w.shape) for w in p.params.values()] for p in predictors]
+        # on CUDA the loop is unrolled: a graph with a loop is not captured as a CUDA graph
+        self.unrolled = predictors.m.device.type == "cuda"
+        self.train = _compile(self._train, predictors.m.device)
         self.checked = False  # called once on the run's tensors with its guards (_checked)
 
-    def _online(self, devices: list[dict[str, Any]]) -> list[list[Tensor]]:
-        """The online updates; returns each device's replay rows, one ``(A, B)`` per update."""
-        rows = []
-        for p, hyper, args in zip(self.predictors, self.hyper, devices, strict=True):
-            batch = (args["x"], args["target"], args["state"])
-            _update(p, hyper, batch, args, self.indices[0])
-            drawn = [] if args["draw"] is None else _rows(p, *args["draw"]).unbind(1)
-            rows.append([r.clone() for r in drawn])  # contiguous, so every update's graph is the same
-        return rows
+    def _train(self, devices: list[dict[str, Any]]) -> None:
+        """The step's updates of the three devices, made in their tensors."""
+        replayed = {}
+        longest = max(self.updates)
+        for d, (p, args) in enumerate(zip(self.predictors, devices, strict=True)):
+            weights = dict(zip(p.params, args["params"], strict=True))
+            grads = clipped(p, forward(p, args["x"], args["state"], weights), args["target"], weights)
+            _adam_(self.hyper[d], args, grads, args["sizes"][0], args["roots"][0])
+            if args["draw"] is not None:  # each device's updates as many as the longest's (repeated)
+                replay = (_rows(p, *args["draw"]).movedim(1, 0), args["sizes"][1:], args["roots"][1:])
+                replayed[d] = [_padded(x, longest) for x in replay]
+        if not replayed:
+            return
+        index = torch.arange(longest, device=self.predictors.m.device)
+        carry = [torch.stack([_flat(devices[d][key]) for key in MOMENTS]) for d in replayed]
+        widths = [c.shape[-1] for c in carry]
+        final = _loop(
+            lambda c, x: self._replay(devices, list(replayed), widths, c, x),
+            torch.cat(carry, -1),
+            (index, list(replayed.values())),
+            unrolled=self.unrolled,
+        )
+        for d, moments in zip(replayed, final.split(widths, -1), strict=True):
+            for key, flat in zip(MOMENTS, moments, strict=True):
+                torch._foreach_copy_(devices[d][key], _unflat(flat, self.shapes[d]))
 
     def _replay(
-        self, active: tuple[int, ...], devices: list[dict[str, Any]], rows: list[Tensor], update: Tensor
-    ) -> None:
-        """Replay update ``update`` of the devices ``active`` (those with that many)."""
-        for d, row in zip(active, rows, strict=True):
-            p, args = self.predictors[d], devices[d]
-            _update(p, self.hyper[d], draws(p, row[:, None], args["memory"])[0], args, update)
+        self, devices: list[dict[str, Any]], active: list[int], widths: list[int], carry: Tensor, x: tuple
+    ) -> tuple[Tensor, Tensor]:
+        """One replay update of the devices ``active``: ``scan``'s body (pure: new tensors).
+        A device with fewer replay updates than the longest keeps its weights past its own."""
+        index, per_device = x
+        moments = []
+        for d, before, (row, size, root) in zip(active, carry.split(widths, -1), per_device, strict=True):
+            batch = draws(self.predictors[d], row[:, None], devices[d]["memory"])[0]
+            after = self._update(d, batch, before, size, root)
+            if self.updates[d] < max(self.updates):
+                after = torch.where(index >= self.updates[d], before, after)
+            moments.append(after)
+        return torch.cat(moments, -1), index.clone()
+
+    def _update(self, d: int, batch: tuple, moments: Tensor, size: Tensor, root: Tensor) -> Tensor:
+        """One update of device ``d`` on ``batch``: forward, hand gradient, clip, Adam(W), on
+        its weights and moments ``(3, A, n)``; returns the new ones."""
+        p = self.predictors[d]
+        weights = dict(zip(p.params, _unflat(moments[0], self.shapes[d]), strict=True))
+        inputs, targets, before = batch
+        grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
+        return _adam(self.hyper[d], moments, _flat(grads), size, root)
 
     def warm(self) -> None:
-        """Compiles the graphs on placeholders of the run's shapes (nothing of the run changes)."""
-        self._run(list(map(_placeholders, self.predictors)))
+        """Compiles the graph on placeholders of the run's shapes (nothing of the run changes)."""
+        self.train(list(map(_placeholders, self.predictors)))
 
     def __call__(self, devices: list[dict[str, Any]]) -> None:
         with _checked(self.checked):
-            self._run(devices)
+            self.train(devices)
         self.checked = True
-
-    def _run(self, devices: list[dict[str, Any]]) -> None:
-        rows = self.online(devices)
-        for update in range(max(self.updates)):
-            active = tuple(d for d, count in enumerate(self.updates) if update < count)
-            self.replay(active, devices, [rows[d][update] for d in active], self.indices[update + 1])
 
     @staticmethod
     def args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State) -> dict:
@@ -165,21 +203,34 @@ class CompiledTraining:
         return _device_args(p, x, target, state)
 
 
-def _update(p: NeuralPredictor, hyper: tuple[float, ...], batch: tuple, args: dict, update: Tensor) -> None:
-    """Update ``update`` (0: the online one) of device ``p`` on ``batch``: forward, hand
-    gradient, clip, Adam(W)."""
-    weights = dict(zip(p.params, args["params"], strict=True))
-    inputs, targets, before = batch
-    grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
-    _adam(
-        hyper,
-        args["params"],
-        grads,
-        args["avgs"],
-        args["squares"],
-        args["sizes"].index_select(0, update)[0],  # (not [update]: data-dependent in a graph)
-        args["roots"].index_select(0, update)[0],
-    )
+def _loop(body: Any, carry: Tensor, xs: Any, unrolled: bool) -> Tensor:
+    """``carry`` after ``body(carry, x)`` for each ``x`` of ``xs`` along its first dimension:
+    ``scan`` (one body in the graph) or, ``unrolled``, a Python loop (one body per ``x``)."""
+    if not unrolled:
+        return scan(body, carry, xs)[0]
+    index = xs[0]
+    for u in range(len(index)):
+        carry = body(carry, torch.utils._pytree.tree_map(lambda x, u=u: x[u], xs))[0]
+    return carry
+
+
+MOMENTS = ("params", "avgs", "squares")  # a device's weights and Adam's moments, as _device_args names them
+
+
+def _flat(tensors: list[Tensor]) -> Tensor:
+    """Per-agent tensors ``(A, ...)`` as one ``(A, n)``, each agent's values in a row."""
+    return torch.cat([t.detach().reshape(t.shape[0], -1) for t in tensors], -1)
+
+
+def _unflat(flat: Tensor, shapes: list[tuple[int, ...]]) -> list[Tensor]:
+    """:func:`_flat` undone: views of ``flat (A, n)`` of the ``shapes`` ``(A, ...)``."""
+    parts = flat.split([math.prod(shape[1:]) for shape in shapes], -1)
+    return [part.view(shape) for part, shape in zip(parts, shapes, strict=True)]
+
+
+def _padded(x: Tensor, length: int) -> Tensor:
+    """``x`` along its first dimension to ``length``, its last entry repeated."""
+    return x if len(x) == length else torch.cat([x, x[-1:].expand(length - len(x), *x.shape[1:])])
 
 
 def _hyper(p: NeuralPredictor) -> tuple[float, float, float, float, float]:
@@ -256,21 +307,26 @@ def _rows(p: NeuralPredictor, key: Tensor, salt: Tensor, kept: Tensor) -> Tensor
     return bits.reshape(p.agents, p.replay_updates, p.replay_batch) % kept
 
 
-def _adam(
-    hyper: tuple[float, ...],
-    params: list[Tensor],
-    grads: list[Tensor],
-    avgs: list[Tensor],
-    squares: list[Tensor],
-    size: Tensor,
-    root: Tensor,
-) -> None:
-    """One Adam(W) update (``_single_tensor_adam``'s arithmetic) with the step size
-    ``size = −lr / (1 − β1^t)`` and ``root = √(1 − β2^t)`` given as tensors (one graph for every t)."""
+def _adam_(hyper: tuple[float, ...], args: dict, grads: list[Tensor], size: Tensor, root: Tensor) -> None:
+    """:func:`_adam` in place, on a device's weights and moments ``args`` (the online update,
+    outside the loop: no copies)."""
     lr, beta1, beta2, eps, decay = hyper
-    for param, grad, avg, square in zip(params, grads, avgs, squares, strict=True):
+    for param, grad, avg, square in zip(args["params"], grads, args["avgs"], args["squares"], strict=True):
         if decay != 0:
             param.mul_(1 - lr * decay)
         avg.lerp_(grad, 1 - beta1)
         square.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
         param.add_(size * (avg / (square.sqrt() / root + eps)))
+
+
+def _adam(hyper: tuple[float, ...], moments: Tensor, grad: Tensor, size: Tensor, root: Tensor) -> Tensor:
+    """One Adam(W) update (``_single_tensor_adam``'s arithmetic, out of place) of the weights,
+    averages and squares ``moments (3, ...)`` with the step size ``size = −lr / (1 − β1^t)`` and
+    ``root = √(1 − β2^t)`` given as tensors (one graph for every t); returns the new ones."""
+    lr, beta1, beta2, eps, decay = hyper
+    param, avg, square = moments
+    if decay != 0:
+        param = param * (1 - lr * decay)
+    avg = avg.lerp(grad, 1 - beta1)
+    square = (square * beta2).addcmul(grad, grad, value=1 - beta2)
+    return torch.stack([param + size * (avg / (square.sqrt() / root + eps)), avg, square])
