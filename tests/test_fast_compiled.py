@@ -95,7 +95,19 @@ UNEVEN = [*ELMAN, *(f"predictor@predictors.{d}=elman" for d in ["s", "motiv"])]
 UNEVEN += ["predictors.motiv.replay_updates=3", "predictors.s.replay=0"]
 
 
-@pytest.mark.parametrize("name", ["elman", "lstm, AdamW", "mlp, 2 layers, AdamW, running inputs", "uneven"])
+# the LSTM and MLP cases in the slow run: the replay loop run as Python (scan's eager form) takes
+# 5-15 s for them
+NETWORKS = [
+    "elman",
+    "uneven",
+    *(
+        pytest.param(n, marks=pytest.mark.slow)
+        for n in ("lstm, AdamW", "mlp, 2 layers, AdamW, running inputs")
+    ),
+]
+
+
+@pytest.mark.parametrize("name", NETWORKS)
 def test_the_compiled_training_is_the_eager_training_run_uncompiled(name):
     """The graph's code (explicit weights, Adam's step sizes as tensors, the draws and the replay
     loop in the graph) gives the eager step's weights within float32 rounding over 25 steps,
