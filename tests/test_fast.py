@@ -64,14 +64,17 @@ CONFIGS = {
     "own devices": (["predictor@predictors.m=prototype", "predictors.m.k=5", "predictor.k=2"], 200),
 }
 # beyond the paper: the noisy TV's distractor, learning progress and novelty read Πs's error only
+CURIOSITY = [
+    "env=noisy_tv",
+    "motivation=learning_progress",
+    "motivation.extra=[learning_progress,novelty]",
+    "motivation.reward.alpha=[1,0,0,0,0,0,1,1]",
+    "motivation.reward.functions=[inc,inc,max,max,max,max,max,max]",
+    "motivation.learning_progress.split_threshold=40",
+]
 CONFIGS["curiosity"] = (
     [
-        "env=noisy_tv",
-        "motivation=learning_progress",
-        "motivation.extra=[learning_progress,novelty]",
-        "motivation.reward.alpha=[1,0,0,0,0,0,1,1]",
-        "motivation.reward.functions=[inc,inc,max,max,max,max,max,max]",
-        "motivation.learning_progress.split_threshold=40",
+        *CURIOSITY,
         "motivation.learning_progress.window=10",
         "motivation.learning_progress.delay=10",
     ],

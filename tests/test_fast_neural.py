@@ -137,16 +137,21 @@ def test_what_the_neural_step_does_not_implement_runs_eagerly(make_cfg, override
 
 
 @pytest.mark.slow
-def test_the_neural_trajectory_does_not_depend_on_the_thread_count():
-    """The thread tuner's premise (fast/threads.py) for the neural step's bmm and sums too."""
+def assert_threads_change_nothing(cfg, kind: type) -> None:
+    """The run of ``cfg`` through the ``kind`` step gives the same rows with 1 and 2 threads."""
     runs = []
     for threads in (1, 2):
-        cfg = _cfg([*ELMAN, "actuation.horizon=3", "predictor.warmup=5"], 25, 64)
         agent, env, _ = build(cfg)
         simulation = fast.dispatch.simulation_for(cfg, agent, env)
         torch.set_num_threads(threads)
         runs.append([simulation.step() for _ in range(cfg.steps)])
     torch.set_num_threads(1)
-    assert type(simulation) is FastNeuralSimulation
+    assert type(simulation) is kind
     for t, (a, b) in enumerate(zip(*runs, strict=True)):
         assert_identical(a, b, f"step {t}")
+
+
+def test_the_neural_trajectory_does_not_depend_on_the_thread_count():
+    """The thread tuner's premise (fast/threads.py) for the neural step's bmm and sums too."""
+    cfg = _cfg([*ELMAN, "actuation.horizon=3", "predictor.warmup=5"], 25, 64)
+    assert_threads_change_nothing(cfg, FastNeuralSimulation)

@@ -8,8 +8,12 @@ import copy
 
 import pytest
 import torch
-from test_fast import assert_identical  # tests/test_fast.py
-from test_fast_neural import _cfg, assert_population_equals_alone  # tests/test_fast_neural.py
+from test_fast import CURIOSITY, assert_identical  # tests/test_fast.py
+from test_fast_neural import (
+    _cfg,
+    assert_population_equals_alone,
+    assert_threads_change_nothing,
+)  # tests/test_fast_neural.py
 
 from selfdev_torch import fast
 from selfdev_torch.fast.dispatch import simulation_for
@@ -44,12 +48,7 @@ CONFIGS = {
     "spread grid": ["experiment=predictability", *RLS3, "env.pan_limits=[-4,4]", "env.tilt_limits=[-2,2]"],
     # beyond the paper: the noisy TV's distractor, learning progress and novelty from Πs's error
     "curiosity": [
-        "env=noisy_tv",
-        "motivation=learning_progress",
-        "motivation.extra=[learning_progress,novelty]",
-        "motivation.reward.alpha=[1,0,0,0,0,0,1,1]",
-        "motivation.reward.functions=[inc,inc,max,max,max,max,max,max]",
-        "motivation.learning_progress.split_threshold=40",
+        *CURIOSITY,
         *RLS3,
         "predictor.forgetting=1.0",
     ],
@@ -164,13 +163,4 @@ def test_mixed_devices_run_eagerly_and_say_which_differs(overrides):
 @pytest.mark.slow
 def test_the_rls_trajectory_does_not_depend_on_the_thread_count():
     """The thread tuner's premise (fast/threads.py) for the RLS step's bmm calls too."""
-    runs = []
-    for threads in (1, 2):
-        cfg = _cfg([*RLS3, "actuation.horizon=2"], 40, 64)
-        simulation = simulation_for(cfg, *build(cfg)[:2])
-        torch.set_num_threads(threads)
-        runs.append([simulation.step() for _ in range(cfg.steps)])
-    torch.set_num_threads(1)
-    assert type(simulation) is FastRLSSimulation
-    for t, (a, b) in enumerate(zip(*runs, strict=True)):
-        assert_identical(a, b, f"step {t}")
+    assert_threads_change_nothing(_cfg([*RLS3, "actuation.horizon=2"], 40, 64), FastRLSSimulation)
