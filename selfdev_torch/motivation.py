@@ -7,6 +7,7 @@ this), so every variable lies in ``[0, 1]``.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 
 import torch
@@ -22,7 +23,7 @@ def predictability(error: Tensor, scale: float = 1.0) -> Tensor:
     ``ε`` is Πs's mean absolute error on the normalised ``S``, divided by ``scale`` (the error
     at which ``P`` reaches 0; 1 is the plain equation) and clipped to ``[0, 1]``.
     """
-    return 1.0 - torch.clamp(error / scale, 0.0, 1.0)
+    return 1.0 - torch.clamp(error / scale if scale != 1.0 else error, 0.0, 1.0)  # x / 1 is x
 
 
 def familiarity(window: Tensor, key: Tensor) -> Tensor:
@@ -41,7 +42,8 @@ def stability(value: Tensor, mean: Tensor, scale: float = 1.0) -> Tensor:
     The deviation is divided by ``scale`` (the deviation, as a fraction of the variable's range,
     at which σ reaches 0; 1 is the plain equation) and clipped to ``[0, 1]``.
     """
-    return 1.0 - torch.clamp(torch.sqrt((value - mean) ** 2) / scale, 0.0, 1.0)
+    deviation = torch.sqrt((value - mean) ** 2)
+    return 1.0 - torch.clamp(deviation / scale if scale != 1.0 else deviation, 0.0, 1.0)  # x / 1 is x
 
 
 def transition_key(sm_previous: Tensor, sensory: Tensor, bins: int) -> Tensor:
@@ -52,8 +54,13 @@ def transition_key(sm_previous: Tensor, sensory: Tensor, bins: int) -> Tensor:
     """
     values = torch.cat([sm_previous, sensory], dim=-1)
     digits = torch.clamp((values * bins).long(), 0, bins - 1)  # (A, 10)
-    powers = bins ** torch.arange(values.shape[-1], device=values.device, dtype=torch.int64)
-    return (digits * powers).sum(-1)
+    return (digits * _powers(bins, values.shape[-1], values.device)).sum(-1)
+
+
+@functools.cache
+def _powers(bins: int, digits: int, device: torch.device) -> Tensor:
+    """``bins ** [0, ..., digits − 1]`` (int64), made once per size: read only."""
+    return bins ** torch.arange(digits, device=device, dtype=torch.int64)
 
 
 def extra_variables(extra: Sequence[str]) -> tuple[str, ...]:

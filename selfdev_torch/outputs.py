@@ -153,9 +153,13 @@ class Recorder:
         self._held = 0
         self.unsaved: np.ndarray | None = None  # rows whose write failed, for a rescue
 
-    def record(self, row: dict[str, Tensor]) -> None:
-        """One step's values, each ``(A,)``, keyed as ``keys`` (others are ignored)."""
-        torch.stack([row[k] for k in self.keys], out=self._buffer[self._held])  # no temporary
+    def record(self, row: dict[str, Tensor] | Tensor) -> None:
+        """One step's values, each ``(A,)``, keyed as ``keys`` (others are ignored), or as one
+        ``(A, K)`` tensor in ``keys``' order."""
+        if isinstance(row, Tensor):
+            self._buffer[self._held].copy_(row.T)
+        else:
+            torch.stack([row[k] for k in self.keys], out=self._buffer[self._held])  # no temporary
         self._held += 1
         if self._held == self.flush_every:
             self.flush()

@@ -406,6 +406,10 @@ class Simulation:
         self.motiv, self.error_s, self.error_motiv = self.agent.observe(self.sensory)
         return row
 
+    def row(self) -> dict[str, Tensor] | Tensor:
+        """:meth:`step` for the run loop; a fast step may give its row as one ``(A, K)`` tensor."""
+        return self.step()
+
     def _row(self, command: Tensor, expected: Tensor, error_m: Tensor) -> dict[str, Tensor]:
         row = dict(zip(MOTOR, command.unbind(-1), strict=True))
         row.update(zip(SENSORY, self.sensory.unbind(-1), strict=True))
@@ -427,21 +431,17 @@ class Simulation:
 
         ``after(steps done)`` is called after each step; the loop stops when it returns True.
         """
-        bar = tqdm(
-            total=steps, initial=start, unit="step", disable=None if progress else True, mininterval=0.5
-        )
+        bar = tqdm(total=steps, initial=start, unit="step", disable=(not progress) or None, mininterval=0.5)
         threads = torch.get_num_threads()
         tuner = ThreadTuner(threads)  # `threads` is a ceiling: never slower than one thread
         began, shown = time.perf_counter(), 0.0
         try:
             for t in range(start, steps):
-                recorder.record(tuner.step(self.step))
+                recorder.record(tuner.step(self.row))
                 bar.update(1)
-                now = time.perf_counter()
-                if not bar.disable and now - shown > 0.5:
-                    bar.set_postfix_str(
-                        f"{self.agent.agents * (t + 1 - start) / (now - began):,.0f} agent-steps/s"
-                    )
+                if not bar.disable and (now := time.perf_counter()) - shown > 0.5:
+                    rate = self.agent.agents * (t + 1 - start) / (now - began)
+                    bar.set_postfix_str(f"{rate:,.0f} agent-steps/s")
                     shown = now
                 if after is not None and after(t + 1):
                     break

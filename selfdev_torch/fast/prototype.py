@@ -32,10 +32,12 @@ from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
 from selfdev_torch.fast.support import SHARED
 from selfdev_torch.predictors import Prototype
+from selfdev_torch.predictors.prototype import search_key, weights
 from selfdev_torch.rng import AgentRNG, to_uniform
 from selfdev_torch.run import Simulation
-from selfdev_torch.types import Tensor
+from selfdev_torch.types import SENSORIMOTOR, Tensor
 
+ROW_END = ("reward", "error_m", "error_s", "error_motiv")  # the row's columns after the light's
 GRID_PAIRS = 50_000  # above it (~20 agents of a 7 x 7 grid), _clip_grid is the faster (measured)
 
 
@@ -62,14 +64,23 @@ class FastSimulation(Simulation):
         super().reset()
         self.kept = False  # whether found_sm holds the search of SM(t−1) in Πmotiv's memory
         self.found_sm: tuple[Tensor, Tensor] | None = None
+        self.key_sm: Tensor | None = None  # search_key(SM(t−1)), made when Πs and Πmotiv stored it
+        # the row as the step makes it (cat of its parts) and where each of `keys` lies in it
+        made = (*SENSORIMOTOR, *self.agent.motivation.variables, *self.light, *ROW_END)
+        self.order = torch.tensor([made.index(key) for key in self.keys], device=self.agent.device)
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
-        self.kept = False
+        self.kept, self.key_sm = False, None
 
     def step(self) -> dict[str, Tensor]:
+        return dict(zip(self.keys, self.row().unbind(-1), strict=True))
+
+    def row(self) -> Tensor:
+        """:meth:`step`, its row as one ``(A, K)`` tensor in ``keys``' order (for the recorder)."""
         command, expected, error_m = self._act()
-        row = self._row(command, expected, error_m)
+        ends = torch.stack([*self.light.values(), expected, error_m, self.error_s, self.error_motiv], -1)
+        row = torch.cat([command, self.sensory, self.motiv, ends], -1).index_select(1, self.order)
         self.sensory, self.light = self.env.step(command)
         self.motiv, self.error_s, self.error_motiv = self._observe(self.sensory)
         return row
@@ -97,8 +108,9 @@ class FastSimulation(Simulation):
         """Πm's learn of ``SM(t−1) → M(t)`` (eq 12); returns its error."""
         a = self.agent
         pm = a.predictors.m
-        found = self.found_sm if self.shared_m and self.kept else pm.search(a.sm_previous)
-        return pm.learn_from(a.sm_previous, command, found)
+        if self.shared_m and self.kept:
+            return pm.learn_from(a.sm_previous, command, self.found_sm, self.key_sm)
+        return pm.learn_from(a.sm_previous, command, pm.search(a.sm_previous), self.key_sm)
 
     def _lottery(self, rng: AgentRNG, count: int) -> Lookahead:
         """The selection's stream, its draws made many steps at a time."""
@@ -112,15 +124,17 @@ class FastSimulation(Simulation):
         pm, ps, pmotiv = a.predictors
         x = torch.cat([commands, a.s[:, None, :].expand(-1, commands.shape[1], -1)], dim=-1)
         previous = a.motiv[:, None, :]  # broadcast over the candidates by the reward
-        total = torch.zeros(commands.shape[:2], device=commands.device)
+        total = None
         horizon = a.actuation.horizon
         for step in range(horizon):
-            found = pmotiv._nearest(x) if pmotiv.count else None
+            found = _search(pmotiv, x)
             motiv_hat = _predict(pmotiv, x, found)
-            total = total + a.actuation.reward(motiv_hat, previous)
+            reward = a.actuation.reward(motiv_hat, previous)
+            total = reward if total is None else total + reward  # the eager sum, less its 0 +
             if step + 1 < horizon:
-                s_hat, m_hat = _predict(ps, x, found), _predict(pm, x, pm._nearest(x) if pm.count else None)
+                s_hat, m_hat = _predict(ps, x, found), _predict(pm, x, _search(pm, x))
                 previous, x = motiv_hat, torch.cat([m_hat, s_hat], dim=-1)
+        assert total is not None  # horizon >= 1
         return total
 
     def _observe(self, sensory: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -129,9 +143,10 @@ class FastSimulation(Simulation):
         s_next = a.normalisation.sensory(sensory)
         found = a.predictors.motiv.search(a.sm)  # the memory Πs's holds too, before either learns
         self.found_sm, self.kept = found, True  # and Πm's at the next step, if it fills alike (module doc)
-        error_s = a.predictors.s.learn_from(a.sm, s_next, found)
+        self.key_sm = key = search_key(a.sm)  # the three memories store it (Πm at the next step)
+        error_s = a.predictors.s.learn_from(a.sm, s_next, found, key)
         motiv = a.motivation.update(a.sm, s_next, error_s)
-        error_motiv = a.predictors.motiv.learn_from(a.sm, motiv, found)
+        error_motiv = a.predictors.motiv.learn_from(a.sm, motiv, found, key)
         a.s, a.motiv, a.sm_previous = s_next, motiv, a.sm
         return motiv, error_s, error_motiv
 
@@ -165,11 +180,19 @@ class Lookahead:
         return to_uniform(bits.reshape(self.rng.agents, *shape), low, high)
 
 
+def _search(predictor: Prototype, x: Tensor) -> tuple[Tensor, Tensor] | None:
+    """The weights and indices of the k nearest prototypes of ``x (A, N, D_in)``; None while empty."""
+    if predictor.count == 0:
+        return None
+    distance, index = predictor._nearest(x)
+    return weights(distance), index
+
+
 def _predict(predictor: Prototype, x: Tensor, found: tuple[Tensor, Tensor] | None) -> Tensor:
-    """:meth:`Prototype.predict` from a search already made, clipped to ``[0, 1]`` as the rollout clips."""
+    """:meth:`Prototype.predict` from a :func:`_search` made, clipped to ``[0, 1]`` as the rollout clips."""
     if found is None:
         return torch.full((*x.shape[:2], predictor.out_dim), 0.5, device=x.device)
-    return predictor._combine(x, *found).clamp(0.0, 1.0)
+    return predictor._mix(x, *found).clamp(0.0, 1.0)
 
 
 def _clip_grid(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, Tensor]:

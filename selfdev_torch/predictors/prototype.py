@@ -60,14 +60,15 @@ class Prototype(Predictor):
         self.every = checks.integer("every", every, 1)
         self.rate = checks.number("rate", rate, 0.0, 1.0)
         self.ridge = None if ridge is None else checks.number("ridge", ridge, 0.0, open_low=True)
-        self.inputs = torch.zeros(agents, self.capacity, in_dim, device=self.device)
         self.targets = torch.full((agents, self.capacity, out_dim), 0.5, device=self.device)
         self.replace = checks.choice("replace", replace, ("nearest", "oldest"))
         # the memory as search keys: [x, 1, |x|²] of each slot (|x|² = inf while empty), for
-        # the squared distances by one batched matmul (_nearest), laid out as torch.cdist's
+        # the squared distances by one batched matmul (_nearest), laid out as torch.cdist's;
+        # the inputs x are a view of them, so one write stores both
         self.keys = torch.zeros(agents, self.capacity, in_dim + 2, device=self.device)
         self.keys[..., in_dim] = 1.0
         self.keys[..., in_dim + 1] = torch.inf
+        self.inputs = self.keys[..., :in_dim]
         self.count = 0  # prototypes stored: the same for every agent (one insertion per step)
         self.inserted = 0  # insertions so far; with replace=oldest, the next slot is inserted % capacity
         self.steps = 0
@@ -83,7 +84,7 @@ class Prototype(Predictor):
             distance = torch.cdist(x, self.inputs[:, : self.count])
         else:
             query = torch.cat([x * -2.0, _norm2(x)[..., None], torch.ones_like(x[..., :1])], dim=-1)
-            squared = torch.matmul(query, self.keys[:, : self.count].mT)
+            squared = torch.bmm(query, self.keys[:, : self.count].mT)  # what matmul calls, fewer ops
             distance = squared.clamp_min_(0.0).sqrt_()
         return torch.topk(distance, min(self.k, self.count), dim=-1, largest=False)
 
@@ -94,62 +95,63 @@ class Prototype(Predictor):
 
     def _combine(self, x: Tensor, distance: Tensor, index: Tensor) -> Tensor:
         """The prediction at ``x (A, N, D_in)`` from its k nearest prototypes ``(A, N, k)``."""
-        weight = torch.reciprocal(distance + 1e-6)
-        weight = weight / weight.sum(-1, keepdim=True)  # (A, N, k)
+        return self._mix(x, weights(distance), index)
+
+    def _mix(self, x: Tensor, weight: Tensor, index: Tensor) -> Tensor:
+        """:meth:`_combine` given the neighbours' :func:`weights` (one search can serve several
+        memories); ``x (A, N, D_in)`` and ``(A, N, k)``, or ``(A, D_in)`` and ``(A, k)``."""
         neighbours = _rows(self.targets, index)  # (A, N, k, D_out)
         if self.ridge is None or index.shape[-1] < 2:
             return (weight[..., None] * neighbours).sum(-2)
-        offsets = _rows(self.inputs, index) - x[:, :, None, :]  # (A, N, k, D_in)
+        offsets = _rows(self.inputs, index) - x.unsqueeze(-2)  # (A, N, k, D_in)
         return _local_linear(offsets, neighbours, weight, self.ridge)
 
     def learn(self, x: Tensor, target: Tensor, state: State) -> tuple[Tensor, State]:
         return self.learn_from(x, target, self.search(x)), state
 
     def search(self, x: Tensor) -> tuple[Tensor, Tensor] | None:
-        """The k nearest prototypes of ``x (A, D_in)``: distances and indices ``(A, 1, k)``; None
-        while the memory is empty. Πs and Πmotiv learn on the same input from memories holding the
-        same inputs, so one search can serve both (selfdev_torch/fast does so)."""
-        return None if self.count == 0 else self._nearest(x[:, None])
+        """The k nearest prototypes of ``x (A, D_in)``: their :func:`weights` and indices ``(A, k)``;
+        None while the memory is empty. Πs and Πmotiv learn on the same input from memories
+        holding the same inputs, so one search can serve both (selfdev_torch/fast does so)."""
+        if self.count == 0:
+            return None
+        distance, index = self._nearest(x[:, None])
+        return weights(distance[:, 0]), index[:, 0]
 
-    def learn_from(self, x: Tensor, target: Tensor, found: tuple[Tensor, Tensor] | None) -> Tensor:
-        """:meth:`learn` given :meth:`search`'s result on this memory; returns the error before it."""
-        nearest = None  # the nearest prototype of each agent; one search serves both uses
+    def learn_from(
+        self, x: Tensor, target: Tensor, found: tuple[Tensor, Tensor] | None, key: Tensor | None = None
+    ) -> Tensor:
+        """:meth:`learn` given :meth:`search`'s result on this memory and, if made already, ``x``'s
+        :func:`search_key`; returns the error before it."""
+        index = None  # the k nearest prototypes of each agent; one search serves both uses
         if found is None:
             prediction = torch.full_like(target, 0.5)
         else:
-            distance, index = found
-            prediction = self._combine(x[:, None], distance, index)[:, 0]
-            nearest = index[:, 0, 0]
+            weight, index = found
+            prediction = self._mix(x, weight, index)
         error = mean_abs_error(prediction, target)
         if self.steps % self.every == 0:
-            self._insert(x, target, nearest)
-        elif nearest is not None:
-            agent = torch.arange(x.shape[0], device=x.device)
+            self._insert(search_key(x) if key is None else key, target, index)
+        elif index is not None:
+            agent, nearest = torch.arange(x.shape[0], device=x.device), index[:, 0]
             self.targets[agent, nearest] += self.rate * (target - self.targets[agent, nearest])
         self.steps += 1
         return error
 
-    def _insert(self, x: Tensor, target: Tensor, nearest: Tensor | None) -> None:
-        """Stores the pair ``x (A, D_in)``, ``target (A, D_out)``: in the next slot (the same
-        for every agent) while there is room or with ``replace=oldest``, else over each agent's
-        nearest prototype."""
+    def _insert(self, key: Tensor, target: Tensor, index: Tensor | None) -> None:
+        """Stores the pair of :func:`search_key` ``key (A, D_in + 2)`` and ``target (A, D_out)``: in
+        the next slot (the same for every agent) while there is room or with ``replace=oldest``,
+        else over each agent's nearest prototype (the first of the k nearest, ``index (A, k)``)."""
         if self.count < self.capacity or self.replace == "oldest":
             slot = self.inserted % self.capacity
             self.count = min(self.count + 1, self.capacity)
             rows: tuple[Any, ...] = (slice(None), slot)
-            column: tuple[Any, ...] = (slice(None), slot, slice(None, x.shape[1]))
-            norm: tuple[Any, ...] = (slice(None), slot, -1)
         else:  # full, so not empty: the nearest prototype exists
-            assert nearest is not None
-            agent = torch.arange(x.shape[0], device=x.device)
-            rows = (agent, nearest)
-            column = (agent, nearest, slice(None, x.shape[1]))
-            norm = (agent, nearest, -1)
+            assert index is not None
+            rows = (torch.arange(key.shape[0], device=key.device), index[:, 0])
         self.inserted += 1
-        self.inputs[rows] = x
+        self.keys[rows] = key  # the input too: its first columns
         self.targets[rows] = target
-        self.keys[column] = x
-        self.keys[norm] = _norm2(x)
 
     def state_dict(self) -> dict:
         return {
@@ -161,22 +163,32 @@ class Prototype(Predictor):
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.inputs, self.targets = state["inputs"].clone(), state["targets"].clone()
+        self.targets = state["targets"].clone()
         self.count, self.inserted, self.steps = state["count"], state["inserted"], state["steps"]
-        self.keys[..., : self.in_dim] = self.inputs
+        self.inputs[:] = state["inputs"]
         self.keys[..., -1] = torch.inf
         for slot in range(self.count):  # as stored: one (A, D) row at a time, so bit for bit
-            self.keys[:, slot, -1] = _norm2(self.inputs[:, slot].contiguous())
+            self.keys[:, slot, -1] = _norm2(state["inputs"][:, slot].contiguous())
 
 
 CDIST_DIRECT = 25  # torch.cdist sums the squared differences up to 25 points a side, else a matmul
 
 
 def _rows(memory: Tensor, index: Tensor) -> Tensor:
-    """``memory[a, index[a, n, j]]`` of ``memory (A, C, D)``: ``(A, N, k, D)``, by one gather."""
-    agents, n, k = index.shape
-    flat = index.reshape(agents, n * k, 1).expand(-1, -1, memory.shape[-1])
-    return memory.gather(1, flat).view(agents, n, k, -1)
+    """``memory[a, index[a, ...]]`` of ``memory (A, C, D)``: ``(*index.shape, D)``, by one gather."""
+    flat = index.reshape(index.shape[0], -1, 1).expand(-1, -1, memory.shape[-1])
+    return memory.gather(1, flat).view(*index.shape, -1)
+
+
+def weights(distance: Tensor) -> Tensor:
+    """The inverse-distance weights of the k nearest prototypes, ``(..., k)``, summing to 1."""
+    weight = torch.reciprocal(distance + 1e-6)
+    return weight / weight.sum(-1, keepdim=True)
+
+
+def search_key(x: Tensor) -> Tensor:
+    """The memory's key ``[x, 1, |x|²]`` of inputs ``x (A, D_in)``: ``(A, D_in + 2)``."""
+    return torch.cat([x, torch.ones_like(x[:, :1]), _norm2(x)[:, None]], dim=-1)
 
 
 def _norm2(x: Tensor) -> Tensor:
