@@ -110,9 +110,9 @@ class SinusoidalLight(Environment):
 
     def step(self, command: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
         """Move the head (eqs 21–23) and the light (eq 18); returns ``S(t+1)``."""
-        command = torch.minimum(torch.maximum(command, self._command_low), self._command_high)
+        command = torch.clamp(command, self._command_low, self._command_high)  # max, then min: one op
         goal = self._head + command  # g(t+1), eqs 21-22
-        self._head = torch.minimum(torch.maximum(goal, self._head_low), self._head_high)  # eq 23
+        self._head = torch.clamp(goal, self._head_low, self._head_high)  # eq 23
         self._phase = self._phase + self.delta  # eq 18
         light = self.light()  # once: S and the truth both read it
         return self._relative(light), {"light_pan": light[:, 0], "light_tilt": light[:, 1]}

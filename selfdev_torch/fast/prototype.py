@@ -203,7 +203,7 @@ def _clip_grid(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, Ten
     repeats that of a column ``j' < j`` (take ``(i, j')``); otherwise every point equal to it has
     ``i' ≥ i`` and ``j' ≥ j``, so it is not earlier.
     """
-    clipped = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
+    clipped = torch.clamp(commands, low[:, None], high[:, None])  # clip_to_reach's max then min, in one op
     side = math.isqrt(commands.shape[1])
     grid = clipped.view(-1, side, side, 2)
     pan, tilt = grid[:, :, 0, 0], grid[:, 0, :, 1]  # (A, n) each

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import torch
@@ -83,7 +84,7 @@ class Prototype(Predictor):
         if x.shape[1] <= CDIST_DIRECT and self.count <= CDIST_DIRECT:  # cdist's own direct sums
             distance = torch.cdist(x, self.inputs[:, : self.count])
         else:
-            query = torch.cat([x * -2.0, _norm2(x)[..., None], torch.ones_like(x[..., :1])], dim=-1)
+            query = torch.cat([x * -2.0, _norm2(x)[..., None], _ones(x.shape[:-1], x.device)], dim=-1)
             squared = torch.bmm(query, self.keys[:, : self.count].mT)  # what matmul calls, fewer ops
             distance = squared.clamp_min_(0.0).sqrt_()
         return torch.topk(distance, min(self.k, self.count), dim=-1, largest=False)
@@ -102,7 +103,7 @@ class Prototype(Predictor):
         memories); ``x (A, N, D_in)`` and ``(A, N, k)``, or ``(A, D_in)`` and ``(A, k)``."""
         neighbours = _rows(self.targets, index)  # (A, N, k, D_out)
         if self.ridge is None or index.shape[-1] < 2:
-            return (weight[..., None] * neighbours).sum(-2)
+            return (weight * neighbours).sum(-2)
         offsets = _rows(self.inputs, index) - x.unsqueeze(-2)  # (A, N, k, D_in)
         return _local_linear(offsets, neighbours, weight, self.ridge)
 
@@ -181,14 +182,21 @@ def _rows(memory: Tensor, index: Tensor) -> Tensor:
 
 
 def weights(distance: Tensor) -> Tensor:
-    """The inverse-distance weights of the k nearest prototypes, ``(..., k)``, summing to 1."""
-    weight = torch.reciprocal(distance + 1e-6)
-    return weight / weight.sum(-1, keepdim=True)
+    """The inverse-distance weights of the k nearest prototypes ``(..., k)``, summing to 1, as a
+    column ``(..., k, 1)`` (the shape their products with the neighbours' rows take)."""
+    weight = torch.reciprocal(distance + 1e-6).unsqueeze(-1)
+    return weight / weight.sum(-2, keepdim=True)
 
 
 def search_key(x: Tensor) -> Tensor:
     """The memory's key ``[x, 1, |x|²]`` of inputs ``x (A, D_in)``: ``(A, D_in + 2)``."""
-    return torch.cat([x, torch.ones_like(x[:, :1]), _norm2(x)[:, None]], dim=-1)
+    return torch.cat([x, _ones(x.shape[:-1], x.device), _norm2(x)[:, None]], dim=-1)
+
+
+@functools.cache
+def _ones(shape: tuple[int, ...], device: torch.device) -> Tensor:
+    """A column of ones ``(*shape, 1)``, made once per shape: read only."""
+    return torch.ones(*shape, 1, device=device)
 
 
 def _norm2(x: Tensor) -> Tensor:
@@ -205,7 +213,7 @@ def _local_linear(offsets: Tensor, targets: Tensor, weight: Tensor, ridge: float
     """
     ones = torch.ones_like(offsets[..., :1])
     design = torch.cat([ones, offsets], dim=-1)  # (A, N, k, 1 + D_in)
-    weighted = design * weight[..., None]
+    weighted = design * weight
     gram = weighted.transpose(-1, -2) @ design  # (A, N, 1 + D_in, 1 + D_in)
     penalty = torch.full((design.shape[-1],), ridge, device=design.device)
     penalty[0] = 1e-9  # intercept: unpenalised (tiny jitter keeps the system definite)
