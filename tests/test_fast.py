@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -175,6 +176,22 @@ def test_metrics_give_compile_s_and_the_rate_without_it(make_cfg, tmp_path):
     # the 29 steps after the first, over the time after it (a fresh run: its session is wall_s)
     expected = 2 * 29 / (saved["wall_s"] - saved["compile_s"])
     assert saved["agent_steps_per_s"] == pytest.approx(expected, rel=1e-3)
+
+
+@pytest.mark.parametrize("overrides", [[], CURIOSITY], ids=["default", "extra variables and truth"])
+def test_the_fast_runs_files_hold_the_eager_runs_rows(make_cfg, tmp_path, overrides):
+    """The fast step hands the recorder its row as one (A, K) tensor, in its own column order
+    put into the keys' order: every key lands in its own array of trajectory.npz."""
+    files = {}
+    for mode in ("false", "auto"):
+        cfg = make_cfg(*overrides, f"compile={mode}", steps=40, agents=2)
+        assert run(cfg, tmp_path / mode)["step"] == ("eager: compile=false" if mode == "false" else "fast")
+        with np.load(tmp_path / mode / "trajectory.npz") as saved:
+            files[mode] = dict(saved)
+    assert files["false"].keys() == files["auto"].keys()
+    for key, eager in files["false"].items():
+        assert np.array_equal(eager, files["auto"][key]), key
+    assert files["auto"]["h_pan"].std() > 0
 
 
 def test_grid_clipping_marks_the_same_copies_as_clip_to_reach():
