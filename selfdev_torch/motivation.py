@@ -33,7 +33,7 @@ def familiarity(window: Tensor, key: Tensor) -> Tensor:
     transitions held in ``window`` (the current one included; empty slots hold −1), i.e. its
     count divided by ``T``.
     """
-    return (window == key[:, None]).sum(-1).to(torch.get_default_dtype()) / window.shape[-1]
+    return (window == key[:, None]).sum(-1) / window.shape[-1]  # true division: a float
 
 
 def stability(value: Tensor, mean: Tensor, scale: float = 1.0) -> Tensor:
@@ -182,13 +182,13 @@ class Motivation:
         self._keys[:, self._key_cursor] = key
         self._key_cursor = (self._key_cursor + 1) % self.familiarity_window
         f = familiarity(self._keys, key)
-        filled = min(self._filled, self.stability_window)
-        mean = self._history[:, :filled].mean(1)
+        partial = self._filled < self.stability_window  # else the whole window, no slice
+        mean = (self._history[:, : self._filled] if partial else self._history).mean(1)
         sigma = stability(sensory, mean, self.stability_scale)
         self._history[:, self._cursor] = sensory
         self._cursor = (self._cursor + 1) % self.stability_window
         self._filled += 1
-        columns = [p[:, None], f[:, None], sigma]
+        columns = [torch.stack([p, f], dim=-1), sigma]
         for name in self.extra:
             columns.append(self._extra(name, sm_previous, sensory, error_s, spread)[:, None])
         return torch.cat(columns, dim=-1)

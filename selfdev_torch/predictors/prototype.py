@@ -84,7 +84,7 @@ class Prototype(Predictor):
         if x.shape[1] <= CDIST_DIRECT and self.count <= CDIST_DIRECT:  # cdist's own direct sums
             distance = torch.cdist(x, self.inputs[:, : self.count])
         else:
-            query = torch.cat([x * -2.0, _norm2(x)[..., None], _ones(x.shape[:-1], x.device)], dim=-1)
+            query = torch.cat([x * -2.0, _norm2(x, keepdim=True), _ones(x.shape[:-1], x.device)], dim=-1)
             squared = torch.bmm(query, self.keys[:, : self.count].mT)  # what matmul calls, fewer ops
             distance = squared.clamp_min_(0.0).sqrt_()
         return torch.topk(distance, min(self.k, self.count), dim=-1, largest=False)
@@ -177,6 +177,8 @@ CDIST_DIRECT = 25  # torch.cdist sums the squared differences up to 25 points a 
 
 def _rows(memory: Tensor, index: Tensor) -> Tensor:
     """``memory[a, index[a, ...]]`` of ``memory (A, C, D)``: ``(*index.shape, D)``, by one gather."""
+    if index.dim() == 2:  # (A, k): no flattening
+        return memory.gather(1, index[..., None].expand(-1, -1, memory.shape[-1]))
     flat = index.reshape(index.shape[0], -1, 1).expand(-1, -1, memory.shape[-1])
     return memory.gather(1, flat).view(*index.shape, -1)
 
@@ -190,7 +192,7 @@ def weights(distance: Tensor) -> Tensor:
 
 def search_key(x: Tensor) -> Tensor:
     """The memory's key ``[x, 1, |x|²]`` of inputs ``x (A, D_in)``: ``(A, D_in + 2)``."""
-    return torch.cat([x, _ones(x.shape[:-1], x.device), _norm2(x)[:, None]], dim=-1)
+    return torch.cat([x, _ones(x.shape[:-1], x.device), _norm2(x, keepdim=True)], dim=-1)
 
 
 @functools.cache
@@ -199,9 +201,9 @@ def _ones(shape: tuple[int, ...], device: torch.device) -> Tensor:
     return torch.ones(*shape, 1, device=device)
 
 
-def _norm2(x: Tensor) -> Tensor:
+def _norm2(x: Tensor, keepdim: bool = False) -> Tensor:
     """``|x|²`` over the last dimension, as ``torch.cdist`` computes it."""
-    return x.pow(2).sum(-1)
+    return x.pow(2).sum(-1, keepdim=keepdim)
 
 
 def _local_linear(offsets: Tensor, targets: Tensor, weight: Tensor, ridge: float) -> Tensor:
