@@ -244,6 +244,9 @@ class CEM(Actuation):
             plan is made anew next step. The two are the same at T = 1.
         reachable: clip the command executed now to the head's reach (as the grid's); the
             planned later commands stay within the motor range.
+        first_draw: how the first iteration draws. ``normal``: from the truncated normal at
+            the middle (mbrl-lib's start). ``uniform``: uniformly over the motor range, random
+            shooting (:class:`RandomCandidates`) that the later iterations refine.
         warmup_moves: as the grid's (not measured with CEM).
         near_limits: with ``reachable``, ``clip`` (each drawn command clipped, and refit as
             clipped) or ``spread`` (the draws stay on the motor range for the refit; the
@@ -253,6 +256,7 @@ class CEM(Actuation):
     """
 
     PLANS = ("first", "sequence")
+    FIRST_DRAWS = ("normal", "uniform")
 
     def __init__(
         self,
@@ -266,6 +270,7 @@ class CEM(Actuation):
         reachable: bool = True,
         warmup_moves: str = "random",
         near_limits: str = "clip",
+        first_draw: str = "normal",
         *,
         reward: Reward,
     ) -> None:
@@ -292,6 +297,7 @@ class CEM(Actuation):
                 "momentum", "must be a number in [0.0, 1.0), got 1.0 (nothing would be learned)"
             )
         self.plan = checks.choice("plan", plan, self.PLANS)
+        self.first_draw = checks.choice("first_draw", first_draw, self.FIRST_DRAWS)
 
     def act(
         self,
@@ -327,8 +333,11 @@ class CEM(Actuation):
         best_value = torch.full((agents,), -torch.inf, device=sensory.device)
         agent = torch.arange(agents, device=sensory.device)
         invalid = torch.zeros(agents, dtype=torch.bool, device=sensory.device)
-        for _ in range(self.iterations):
-            drawn = self._draw(mean, var, rng)  # (A, N, L, 2)
+        for iteration in range(self.iterations):
+            if iteration == 0 and self.first_draw == "uniform":
+                drawn = rng.uniform((self.candidates, length, 2))  # (A, N, L, 2)
+            else:
+                drawn = self._draw(mean, var, rng)
             scored = self._reach(drawn, bounds)
             values = self.anticipate(
                 scored if self.plan == "sequence" else scored[:, :, 0], sensory, motiv, predictors, states

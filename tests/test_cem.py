@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from selfdev_torch.actuation import CEM, Actuation
+from selfdev_torch.actuation import CEM, Actuation, RandomCandidates
 from selfdev_torch.config import compose_config
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.reward import Reward
@@ -180,6 +180,19 @@ def test_a_flat_reward_leaves_a_random_command():
     assert not torch.equal(steps[0], steps[1])
 
 
+def test_a_uniform_first_draw_is_random_shooting_then_refined():
+    """``first_draw: uniform``: one iteration is random shooting (the same draws from the same
+    stream, the same best); more iterations refine it towards the optimum."""
+    shoot = Actuation(64, 1, RandomCandidates, reward=P_ONLY)
+    sensory, motiv = torch.full((16, 4), 0.5), torch.zeros(16, 6)
+    shot = shoot.act(sensory, motiv, devices(), NO_STATES, rng_for(16))
+    once = act(cem(first_draw="uniform", iterations=1))
+    assert torch.equal(once[0], shot[0]) and torch.equal(once[1], shot[1])
+    refined = act(cem(first_draw="uniform"))
+    assert bool((refined[1] >= once[1]).all()) and float((refined[1] - once[1]).max()) > 0.0
+    assert (refined[0] - OPTIMUM).abs().max() < 0.02
+
+
 def test_a_nan_anticipated_is_reported_not_planned_around():
     def some_nan(x):
         y = quadratic(x)
@@ -199,6 +212,7 @@ def test_a_nan_anticipated_is_reported_not_planned_around():
         ({"initial_std": 0.0}, "initial_std", "> 0.0"),
         ({"momentum": 1.0}, "momentum", "[0.0, 1.0)"),
         ({"plan": "all"}, "plan", "first, sequence"),
+        ({"first_draw": "grid"}, "first_draw", "normal, uniform"),
         ({"horizon": 0}, "horizon", ">= 1"),
     ],
 )

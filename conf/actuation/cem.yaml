@@ -17,5 +17,10 @@ plan: first           # first: only the command executed now is searched; the T 
                       # sequence: T commands are searched, the planned ones replacing Πm's predictions in
                       # the rollout (mbrl-lib's trajectory optimisation); only the first is executed and the
                       # plan is made anew each step. The two are the same at horizon 1.
+first_draw: normal    # the first iteration's draws: normal (the truncated normal above, mbrl-lib's start) or
+                      # uniform (random shooting over the motor range, which the later iterations refine).
+                      # Predictability preset, elman, seeds 5000-6000 x 8, 1500 steps: at most 20% of the
+                      # second half at a limit / 10-90% of the run at pan > 0: normal 16/16 / 11/16, uniform
+                      # 15/16 / 10/16, the preset's grid 15/16 / 14/16; docs/comparison/online_training.md
 horizon: 1            # T of eq 15: anticipated steps
 reachable: true       # clip the command executed now to the head's reach, as the grid does
