@@ -21,6 +21,7 @@ first_draw: normal    # the first iteration's draws: normal (the truncated norma
                       # uniform (random shooting over the motor range, which the later iterations refine).
                       # Predictability preset, elman, seeds 5000-6000 x 8, 1500 steps: at most 20% of the
                       # second half at a limit / 10-90% of the run at pan > 0: normal 16/16 / 11/16, uniform
-                      # 15/16 / 10/16, the preset's grid 15/16 / 14/16; docs/comparison/online_training.md
+                      # 15/16 / 10/16, the preset's grid 15/16 / 14/16. normal on seeds 5000-12000 (64 agents):
+                      # 64/64 / 46/64 (grid 58/64 / 54/64); docs/comparison/online_training.md
 horizon: 1            # T of eq 15: anticipated steps
 reachable: true       # clip the command executed now to the head's reach, as the grid does
