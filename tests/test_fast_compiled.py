@@ -67,7 +67,8 @@ def test_the_replay_draws_in_the_graph_are_the_streams_own(make_cfg):
     p = agent.predictors.s
     p.seen = 7  # 8 pairs kept
     twin = copy.deepcopy(p.rng)
-    rows = compiled._rows(p, *compiled._draw(p))
+    _, _, kept, salt, _ = torch.tensor(compiled._numbers(p))
+    rows = compiled._rows(p, p.rng._key, salt, kept)
     assert torch.equal(rows, twin.bits((p.replay_updates, p.replay_batch)) % 8)
     assert p.rng._counter == twin._counter  # the stream advanced as the eager draw advances it
 
@@ -82,8 +83,7 @@ def _trained(overrides: list[str], steps: int, compile_value: str, unrolled: boo
     if compile_value == "true":  # the functions torch.compile would trace, run as Python
         training = simulation.training
         training.train, training.unrolled = training._train, unrolled
-        rollout = agent.actuation.anticipate
-        rollout.compiled = rollout.eager  # Actuation.anticipate, given the Tied devices
+        simulation.choice.compiled = simulation.choice._choose  # Actuation.act, given the Tied devices
     torch.manual_seed(0)
     for _ in range(steps):
         simulation.step()
@@ -173,20 +173,18 @@ def test_compiled_step_equals_the_eager_step_on_the_same_inputs(overrides):
 @pytest.mark.slow
 def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch):
     """The premise of skipping dynamo's guards once a run's graphs were called (compiled._checked):
-    with the guards evaluated at every call, a run across the warm-up's end compiles nothing after
-    each graph's first call (recompiling is an error from then on)."""
+    with the guards evaluated at every call, a run across the warm-up's end compiles nothing
+    after its first step (recompiling is an error from then on), so all compiling falls in
+    ``compile_s``."""
     monkeypatch.setattr(compiled, "_checked", lambda checked: contextlib.nullcontext())
     cfg, agent, env = _built([*SHORT, "seed=3"], 60, 2, "true")
     simulation = simulation_for(cfg, agent, env)
-    rollout, training = agent.actuation.anticipate, simulation.training
-    steps = 0
-    while not (rollout.checked and training.checked):  # the rollout's first graph call ends the warm-up
-        simulation.step()
-        steps += 1
-    assert 1 < steps < 60
+    simulation.step()  # compiles the choice and, on placeholders, the training
+    assert simulation.choice.checked and not simulation.training.checked
     with torch.compiler.set_stance("fail_on_recompile"):
-        for _ in range(40):
+        for _ in range(59):  # the training's first call on the run's tensors, the warm-up's end
             simulation.step()
+    assert simulation.training.checked
 
 
 @pytest.mark.slow

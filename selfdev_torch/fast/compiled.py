@@ -1,14 +1,13 @@
 """``compile=true`` for the neural step: its two pure tensor parts under ``torch.compile``.
 
-- :class:`CompiledRollout`: the anticipation over candidates × horizon (eq 15,
-  :meth:`Actuation.anticipate` itself, traced), with the warm-up's tie as a tensor so that one
-  graph serves the whole run.
-- :class:`CompiledTraining`: the three devices' training of a step (eq 12-14, bptt = 1) as
-  one graph: the online updates, then the ``replay_updates`` replay updates as a loop in the
-  graph (``scan``); each update a forward, the hand gradient of
-  :mod:`selfdev_torch.fast.neural` and one Adam(W) update, the devices in lockstep. Its
-  arguments are explicit tensors, so a first call on placeholders compiles it in the first
-  step (``compile_s``), before Πm has its first pair.
+- :class:`selfdev_torch.fast.choice.CompiledChoice`: the choice of ``M(t)`` (generation,
+  clipping, the anticipation over candidates × horizon of eq 15, selection) as one graph.
+- :class:`CompiledTraining`: the three devices' learn of a step (eq 12-14, bptt = 1) as
+  one graph: the standardisation statistics and the replay ring, the online updates, then the
+  ``replay_updates`` replay updates as a loop in the graph (``scan``); each update a forward,
+  the hand gradient of :mod:`selfdev_torch.fast.neural` and one Adam(W) update, the devices in
+  lockstep. Its arguments are explicit tensors, so a first call on placeholders compiles it in
+  the first step (``compile_s``), before Πm has its first pair.
 
 Both are compiled with ``fullgraph=True`` (a graph break is an error) and ``dynamic=False``:
 the shapes are those of the run, fixed from its first step. The fused kernels round
@@ -22,17 +21,16 @@ from __future__ import annotations
 
 import contextlib
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 from torch._higher_order_ops.scan import scan
 
-from selfdev_torch.actuation import Actuation
-from selfdev_torch.fast.neural import clipped, draws, forward, replays
+from selfdev_torch.fast.neural import Pair, _targets, clipped, draws, forward, replays
 from selfdev_torch.predictors.base import Devices
-from selfdev_torch.predictors.neural import NeuralPredictor, _parts
+from selfdev_torch.predictors.neural import NeuralPredictor, RunningMoments, _parts
 from selfdev_torch.rng import _mix32_int, draw_bits
-from selfdev_torch.types import State, Tensor
+from selfdev_torch.types import Tensor
 
 # inductor's checks of each input's size, stride and alignment in the graph's wrapper (about 70 a
 # call here, a third of a replay update's call) repeat dynamo's guards, which run before it
@@ -66,63 +64,20 @@ def _checked(checked: bool) -> contextlib.AbstractContextManager:
     return torch.compiler.set_stance(skip_guard_eval_unsafe=True)
 
 
-class Tied:
-    """A neural device as the rollout reads it: :meth:`NeuralPredictor.predict` with the warm-up's
-    tie (the mean target seen, 0.5 before any) chosen by the tensors ``tied`` and ``unseen``,
-    not by Python (a graph for each would be compiled)."""
-
-    def __init__(self, predictor: NeuralPredictor) -> None:
-        self.predictor = predictor
-        self.update()
-
-    def update(self) -> None:
-        """The tie of this step, from the pairs the device has seen."""
-        p = self.predictor
-        self.tied = torch.tensor(p.seen < p.warmup, device=p.device)
-        self.unseen = torch.tensor(p.seen == 0, device=p.device)
-
-    def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
-        p = self.predictor
-        y, state = p.forward(x, state)
-        tie = torch.where(self.unseen, 0.5, p.stats["y"].mean)[:, None]
-        return torch.where(self.tied, tie, p._unscale(y)), state
-
-
-class CompiledRollout:
-    """:meth:`Actuation.anticipate` of the neural devices, compiled; the warm-up's mirrored moves
-    (one candidate, only while Πmotiv's predictions tie) run it eagerly, so one graph serves."""
-
-    def __init__(self, actuation: Actuation, predictors: Devices) -> None:
-        self.eager = actuation.anticipate
-        self.devices = Devices(*(Tied(p) for p in predictors))
-        self.compiled = _compile(actuation.anticipate, predictors.m.device)
-        self.checked = False  # called once with its guards (_checked)
-
-    def __call__(
-        self, commands: Tensor, sensory: Tensor, motiv: Tensor, predictors: Devices, states: Devices
-    ) -> Tensor:
-        if commands.shape[1] == 1:
-            return self.eager(commands, sensory, motiv, predictors, states)
-        for device in self.devices:
-            device.update()
-        with _checked(self.checked):
-            values = self.compiled(commands, sensory, motiv, self.devices, states)
-        self.checked = True
-        return values
-
-
 class CompiledTraining:
-    """The training of Πm, Πs and Πmotiv in a step as one compiled graph (module doc): the three
-    online updates (in place), the replay draws, then the ``replay_updates`` replay updates
-    as a loop in the graph (``scan``: its body is compiled once, not unrolled), the devices in
-    lockstep. The loop carries the replaying devices' weights and Adam's moments as one tensor
-    ``(3, A, n)`` (:func:`_flat`; the body allocates each output, and a carry of 54 weight
-    tensors made the allocations its largest cost); they are written back in place at the end.
+    """The learn of Πm, Πs and Πmotiv in a step as one compiled graph (module doc): each pair
+    added to its device's statistics (returned, and set as the device's) and replay ring (in
+    place), the three online updates (in place), the replay draws, then the ``replay_updates``
+    replay updates as a loop in the graph (``scan``: its body is compiled once, not unrolled),
+    the devices in lockstep. The loop carries the replaying devices' weights and Adam's moments
+    as one tensor ``(3, A, n)`` (:func:`_flat`; the body allocates each output, and a carry of
+    54 weight tensors made the allocations its largest cost); they are written back in place at
+    the end.
 
-    Per device it takes: the pair ``x (A, B, D_in)``, ``target (A, B, D_out)`` (standardised)
-    and ``state`` of the online update, the replay ring and what its draw needs; the weights
-    and Adam's moments, updated in place; Adam's step size and bias correction of each update
-    (:func:`_device_args`).
+    Per device it takes (:func:`_device_args`): the pair's standardised input ``x (A, 1, D_in)``
+    (the eager forward's), its raw input and target and its ``state``, the statistics' mean and
+    ``m2``, the replay ring, the weights and Adam's moments; and for the three devices one
+    tensor of the counts the eager learn keeps in Python (:func:`_numbers`).
     """
 
     def __init__(self, predictors: Devices) -> None:
@@ -137,24 +92,34 @@ class CompiledTraining:
         self.train = _compile(self._train, predictors.m.device)
         self.checked = False  # called once on the run's tensors with its guards (_checked)
 
-    def _train(self, devices: list[dict[str, Any]]) -> None:
-        """The step's updates of the three devices, made in their tensors."""
-        replayed = {}
+    def _train(self, devices: list[dict[str, Any]], numbers: Tensor) -> list:
+        """The step's learn of the three devices, made in their tensors: each pair added to the
+        statistics and the replay ring, then the updates; returns the statistics after the pairs.
+        ``numbers (3, 5)``: each device's :func:`_numbers`."""
+        replayed, stats = {}, []
         longest = max(self.updates)
         for d, (p, args) in enumerate(zip(self.predictors, devices, strict=True)):
+            count, slot, kept, salt, steps = numbers[d].unbind()
+            stats.append(_recorded(p, args, count, slot))
+            target = _targets(p, args["value"][1][:, None], stats[-1][1])
+            sizes, roots = _step_sizes(self.hyper[d], steps, 1 + self.updates[d])
             weights = dict(zip(p.params, args["params"], strict=True))
-            grads = clipped(p, forward(p, args["x"], args["state"], weights), args["target"], weights)
-            _adam_(self.hyper[d], args, grads, args["sizes"][0], args["roots"][0])
-            if args["draw"] is not None:  # each device's updates as many as the longest's (repeated)
-                replay = (_rows(p, *args["draw"]).movedim(1, 0), args["sizes"][1:], args["roots"][1:])
+            grads = clipped(p, forward(p, args["x"], args["state"], weights), target, weights)
+            _adam_(self.hyper[d], args, grads, sizes[0], roots[0])
+            if args["memory"] is not None:  # each device's updates as many as the longest's (repeated)
+                replay = (_rows(p, p.rng._key, salt, kept).movedim(1, 0), sizes[1:], roots[1:])
                 replayed[d] = [_padded(x, longest) for x in replay]
-        if not replayed:
-            return
+        if replayed:
+            self._replays(devices, stats, replayed, longest)
+        return stats
+
+    def _replays(self, devices: list[dict[str, Any]], stats: list, replayed: dict, longest: int) -> None:
+        """The replay updates of the devices ``replayed``, a loop in the graph (class doc)."""
         index = torch.arange(longest, device=self.predictors.m.device)
         carry = [torch.stack([_flat(devices[d][key]) for key in MOMENTS]) for d in replayed]
         widths = [c.shape[-1] for c in carry]
         final = _loop(
-            lambda c, x: self._replay(devices, list(replayed), widths, c, x),
+            lambda c, x: self._replay(devices, stats, list(replayed), widths, c, x),
             torch.cat(carry, -1),
             (index, list(replayed.values())),
             unrolled=self.unrolled,
@@ -164,14 +129,14 @@ class CompiledTraining:
                 torch._foreach_copy_(devices[d][key], _unflat(flat, self.shapes[d]))
 
     def _replay(
-        self, devices: list[dict[str, Any]], active: list[int], widths: list[int], carry: Tensor, x: tuple
+        self, devices: list, stats: list, active: list[int], widths: list[int], carry: Tensor, x: tuple
     ) -> tuple[Tensor, Tensor]:
         """One replay update of the devices ``active``: ``scan``'s body (pure: new tensors).
         A device with fewer replay updates than the longest keeps its weights past its own."""
         index, per_device = x
         moments = []
         for d, before, (row, size, root) in zip(active, carry.split(widths, -1), per_device, strict=True):
-            batch = draws(self.predictors[d], row[:, None], devices[d]["memory"])[0]
+            batch = draws(self.predictors[d], row[:, None], devices[d]["memory"], stats[d])[0]
             after = self._update(d, batch, before, size, root)
             if self.updates[d] < max(self.updates):
                 after = torch.where(index >= self.updates[d], before, after)
@@ -189,18 +154,22 @@ class CompiledTraining:
 
     def warm(self) -> None:
         """Compiles the graph on placeholders of the run's shapes (nothing of the run changes)."""
-        self.train(list(map(_placeholders, self.predictors)))
+        numbers = torch.ones(len(self.predictors), 5, dtype=torch.int64, device=self.predictors.m.device)
+        self.train(list(map(_placeholders, self.predictors)), numbers)
 
-    def __call__(self, devices: list[dict[str, Any]]) -> None:
+    def __call__(self, pairs: list[Pair]) -> None:
+        """The learn of the step's pairs, one per device (its counts advanced here)."""
+        numbers = torch.tensor([_numbers(pair.predictor) for pair in pairs], device=self.predictors.m.device)
         with _checked(self.checked):
-            self.train(devices)
+            stats = self.train([_device_args(pair) for pair in pairs], numbers)
         self.checked = True
-
-    @staticmethod
-    def args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State) -> dict:
-        """The arguments for device ``p`` this step (its optimizer's state made and its step
-        counts advanced, as ``torch.optim.Adam.step`` would; its replay stream advanced)."""
-        return _device_args(p, x, target, state)
+        if self.unrolled:  # on CUDA: CUDA graphs' outputs are overwritten by the next call
+            stats = torch.utils._pytree.tree_map(torch.clone, stats)
+        # new tensors, as RunningMoments.add makes: copied into the old ones inside the graph,
+        # the compiled step's m2 came out wrong (a quarter of the eager one at the second step)
+        for pair, new in zip(pairs, stats, strict=True):
+            for moments, (mean, m2, std) in zip(pair.predictor.stats.values(), new, strict=True):
+                moments.mean, moments.m2, moments.std = mean, m2, std
 
 
 def _loop(body: Any, carry: Tensor, xs: Any, unrolled: bool) -> Tensor:
@@ -212,6 +181,14 @@ def _loop(body: Any, carry: Tensor, xs: Any, unrolled: bool) -> Tensor:
     for u in range(len(index)):
         carry = body(carry, torch.utils._pytree.tree_map(lambda x, u=u: x[u], xs))[0]
     return carry
+
+
+class Moments(NamedTuple):
+    """A :class:`RunningMoments`' tensors, as the graph computes them."""
+
+    mean: Tensor
+    m2: Tensor
+    std: Tensor
 
 
 MOMENTS = ("params", "avgs", "squares")  # a device's weights and Adam's moments, as _device_args names them
@@ -240,64 +217,109 @@ def _hyper(p: NeuralPredictor) -> tuple[float, float, float, float, float]:
     return group["lr"], beta1, beta2, group["eps"], group["weight_decay"]
 
 
-def _device_args(p: NeuralPredictor, x: Tensor, target: Tensor, state: State) -> dict:
-    optimizer = p.optimizer
-    lr, beta1, beta2, _, _ = _hyper(p)
-    params = list(p.params.values())
-    states = [optimizer.state[param] for param in params]
+def _numbers(p: NeuralPredictor) -> list[int]:
+    """What the graph needs of device ``p``'s counts this step: the statistics' count after the
+    pair, the ring's slot for it and the pairs kept then, the hash of the replay draw's
+    counter, Adam's steps before it (:meth:`AgentRNG.bits`' and ``torch.optim.Adam``'s Python
+    halves); each advanced here, as the eager learn advances it."""
+    states = [p.optimizer.state[param] for param in p.params.values()]
     if not states[0]:
-        for param, state_ in zip(params, states, strict=True):
-            state_.update(step=torch.tensor(0.0), exp_avg=torch.zeros_like(param))
-            state_["exp_avg_sq"] = torch.zeros_like(param)
-    updates = 1 + (p.replay_updates if replays(p) else 0)
-    count = states[0]["step"].item()
-    torch._foreach_add_([s["step"] for s in states], float(updates))
-    counts = [count + 1 + u for u in range(updates)]
-    sizes = torch.tensor([-(lr / (1 - beta1**c)) for c in counts], device=p.device)
-    roots = torch.tensor([(1 - beta2**c) ** 0.5 for c in counts], device=p.device)
+        for param, state in zip(p.params.values(), states, strict=True):
+            state.update(step=torch.tensor(0.0), exp_avg=torch.zeros_like(param))
+            state["exp_avg_sq"] = torch.zeros_like(param)
+    steps = int(states[0]["step"].item())
+    torch._foreach_add_([s["step"] for s in states], float(1 + (p.replay_updates if replays(p) else 0)))
+    for moments in p.stats.values():
+        moments.count += 1
+    counter = p.rng._counter
+    p.rng._counter += replays(p)
+    replay = max(p.replay, 1)
+    return [p.stats["y"].count, p.seen % replay, min(p.seen + 1, replay), _mix32_int(counter), steps]
+
+
+def _device_args(pair: Pair) -> dict:
+    """The tensors of ``pair``'s device the graph reads and writes (its ring made on its first pair)."""
+    p = pair.predictor
+    if p.replay > 0 and p.memory.numel() == 0:
+        p.memory = torch.zeros(p.agents, p.replay, _width(p), device=p.device)
+    states = [p.optimizer.state[param] for param in p.params.values()]
+    # the pair's input as the learn keeps it (its own copy): Πs and Πmotiv learn the same SM(t),
+    # and the same tensor twice among the inputs would compile a second graph
+    x = p._inputs[-1]
     return {
-        "x": x,
-        "target": target,
-        "state": state,
-        "memory": p.memory if replays(p) else None,
-        "draw": _draw(p) if replays(p) else None,
-        "params": params,
+        "x": pair.cache[1] if p.standardise else x,  # unstandardised, the cache's x is SM(t) too
+        "value": (x[:, 0], pair.target),
+        "state": pair.before,
+        "memory": p.memory if p.replay > 0 else None,
+        "moments": [getattr(p.stats[k], name) for k in ("x", "y") for name in ("mean", "m2")],
+        "params": list(p.params.values()),
         "avgs": [s["exp_avg"] for s in states],
         "squares": [s["exp_avg_sq"] for s in states],
-        "sizes": sizes,
-        "roots": roots,
     }
+
+
+def _width(p: NeuralPredictor) -> int:
+    """The features of a row of ``p``'s replay ring: the pair and the state it was seen in."""
+    return p.in_dim + p.out_dim + sum(part.shape[-1] for part in _parts(p.initial_state(1)))
 
 
 def _placeholders(p: NeuralPredictor) -> dict:
     """:func:`_device_args` of the run's shapes, on copies: what :meth:`CompiledTraining.warm` reads."""
-    agents, replayed = p.agents, replays(p)
-    zero = torch.zeros((), dtype=torch.int64, device=p.device)
-    draw = (p.rng._key.clone(), zero, zero + 1)
-    width = p.in_dim + p.out_dim + sum(part.shape[-1] for part in _parts(p.initial_state(1)))
+    agents = p.agents
     params = [w.detach().clone().requires_grad_(w.requires_grad) for w in p.params.values()]
-    updates = 1 + (p.replay_updates if replayed else 0)
     return {
         "x": torch.zeros(agents, 1, p.in_dim, device=p.device),
-        "target": torch.zeros(agents, 1, p.out_dim, device=p.device),
+        "value": (
+            torch.zeros(agents, p.in_dim, device=p.device),
+            torch.zeros(agents, p.out_dim, device=p.device),
+        ),
         "state": p.initial_state(agents),
-        "memory": torch.zeros(agents, p.replay, width, device=p.device) if replayed else None,
-        "draw": draw if replayed else None,
+        "memory": torch.zeros(agents, p.replay, _width(p), device=p.device) if p.replay > 0 else None,
+        "moments": [torch.ones(agents, dim, device=p.device) for dim in (p.in_dim,) * 2 + (p.out_dim,) * 2],
         "params": params,
         "avgs": [torch.zeros_like(w) for w in params],
         "squares": [torch.zeros_like(w) for w in params],
-        "sizes": torch.zeros(updates, device=p.device),
-        "roots": torch.ones(updates, device=p.device),
     }
 
 
-def _draw(p: NeuralPredictor) -> tuple[Tensor, Tensor, Tensor]:
-    """What :func:`_rows` needs of the replay stream's next draw: its key, the hash of its
-    counter (which advances here) and the pairs kept: :meth:`AgentRNG.bits`' Python half."""
-    rng = p.rng
-    salt = torch.tensor(_mix32_int(rng._counter), dtype=torch.int64, device=p.device)
-    rng._counter += 1
-    return rng._key, salt, torch.tensor(min(p.seen + 1, p.replay), dtype=torch.int64, device=p.device)
+def _recorded(p: NeuralPredictor, args: dict, count: Tensor, slot: Tensor) -> tuple[Moments, Moments]:
+    """The pair of ``args`` added to the statistics of its inputs and targets (returned) and
+    written into the replay ring at ``slot`` (:meth:`NeuralPredictor.learn`'s
+    ``stats[...].add`` and ``_remember``)."""
+    x, target = args["value"]
+    if args["memory"] is not None:
+        row = torch.cat([x, target, *_parts(args["state"])], dim=-1)
+        args["memory"].index_copy_(1, slot.view(1), row[:, None])
+    window = p.moments_window
+    moments = args["moments"]
+    return _added(moments[:2], x, count, window), _added(moments[2:], target, count, window)
+
+
+def _added(moments: list[Tensor], value: Tensor, count: Tensor, window: int) -> Moments:
+    """:meth:`RunningMoments.add` of ``value (A, D)`` to ``(mean, m2)``, ``count`` the values
+    after it (a tensor: one graph for every count): the new ``(mean, m2, std)``."""
+    mean, m2 = moments
+    count = count.to(mean.dtype)
+    delta = value - mean
+    new_mean = mean + delta / count
+    new_m2 = m2 + delta * (value - new_mean)
+    if window:  # past the window, Welford's step with 1/count held at 1/window
+        rate = 1.0 / window
+        late = count > window
+        variance = (1.0 - rate) * (m2 / (count - 1) + rate * delta * delta)
+        new_mean = torch.where(late, mean + delta * rate, new_mean)
+        new_m2 = torch.where(late, variance * count, new_m2)
+    return Moments(new_mean, new_m2, torch.sqrt(new_m2 / count).clamp_min(RunningMoments.floor))
+
+
+def _step_sizes(hyper: tuple[float, ...], steps: Tensor, updates: int) -> tuple[Tensor, Tensor]:
+    """Adam's ``−lr / (1 − β1^t)`` and ``√(1 − β2^t)`` of the ``updates`` updates after ``steps``
+    (``_single_tensor_adam``'s, in float64 as Python computes them)."""
+    lr, beta1, beta2 = hyper[:3]
+    counts = steps.double() + 1 + torch.arange(updates, dtype=torch.float64, device=steps.device)
+    sizes = -(lr / (1 - torch.pow(beta1, counts)))
+    roots = (1 - torch.pow(beta2, counts)) ** 0.5
+    return sizes.float(), roots.float()
 
 
 def _rows(p: NeuralPredictor, key: Tensor, salt: Tensor, kept: Tensor) -> Tensor:

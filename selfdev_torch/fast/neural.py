@@ -21,8 +21,9 @@ and its draws) is the predictors' and the agent's own code, and the weights, opt
 and statistics are the predictors' own tensors, updated in place: checkpoints and outputs are
 those of the eager run (tests/test_fast_neural.py measures how close).
 
-With ``compile=true`` the rollout and the updates run as compiled graphs instead
-(:mod:`selfdev_torch.fast.compiled`), the same arithmetic within float32 rounding.
+With ``compile=true`` the choice (generation to selection) and the learn (statistics, ring,
+updates) run as two compiled graphs instead (:mod:`selfdev_torch.fast.choice`,
+:mod:`selfdev_torch.fast.compiled`), the same arithmetic within float32 rounding.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ from selfdev_torch.run import Simulation
 from selfdev_torch.types import State, Tensor
 
 if TYPE_CHECKING:
+    from selfdev_torch.fast.choice import CompiledChoice
     from selfdev_torch.fast.compiled import CompiledTraining
 
 Grads = list[Tensor]
@@ -63,12 +65,14 @@ class FastNeuralSimulation(Simulation):
 
     def __init__(self, agent: Agent, env: Environment, compiled: bool = False) -> None:
         super().__init__(agent, env)
-        self.training = None
-        if compiled:  # compile=true: the rollout and the training under torch.compile (fast/compiled.py)
-            from selfdev_torch.fast.compiled import CompiledRollout, CompiledTraining
+        self.training: CompiledTraining | None = None
+        self.choice: CompiledChoice | None = None
+        if compiled:  # compile=true: choice and training under torch.compile (fast/choice.py, compiled.py)
+            from selfdev_torch.fast.choice import CompiledChoice
+            from selfdev_torch.fast.compiled import CompiledTraining
 
             self.step_kind = "compiled"
-            agent.actuation.anticipate = CompiledRollout(agent.actuation, agent.predictors)  # type: ignore[method-assign]
+            self.choice = CompiledChoice(agent)
             self.training = CompiledTraining(agent.predictors)
 
     def step(self) -> dict[str, Tensor]:
@@ -84,11 +88,7 @@ class FastNeuralSimulation(Simulation):
     def _act(self) -> tuple[Tensor, Tensor, tuple | None]:
         """:meth:`Agent.act` without Πm's learn, which is returned as a pair to learn later."""
         a = self.agent
-        states = a.states
-        if a.sm_previous is not None:
-            _, advanced = a.predictors.m.predict(a.sm_previous[:, None], states.m)
-            states = states._replace(m=_squeeze(advanced))
-        command, expected = a.choose(states)
+        command, expected = choose(a) if self.choice is None else self.choice()
         pending = None if a.sm_previous is None else (a.sm_previous, command, a.states.m)
         a.sm = torch.cat([command, a.s], dim=-1)
         return a.normalisation.motor_units(command), expected, pending
@@ -113,6 +113,15 @@ class FastNeuralSimulation(Simulation):
             a.states = a.states._replace(m=pairs[0].state)
         a.s, a.motiv, a.sm_previous = s_next, motiv, a.sm
         return motiv, error_s, error_motiv, error_m
+
+
+def choose(a: Agent) -> tuple[Tensor, Tensor]:
+    """:meth:`Agent.choose` after Πm's advance over ``SM(t−1)`` (:meth:`Agent.act`'s)."""
+    states = a.states
+    if a.sm_previous is not None:
+        _, advanced = a.predictors.m.predict(a.sm_previous[:, None], states.m)
+        states = states._replace(m=_squeeze(advanced))
+    return a.choose(states)
 
 
 class Pair:
@@ -143,18 +152,18 @@ def learn(pairs: list[Pair], training: CompiledTraining | None = None) -> None:
     with ``training`` (``compile=true``), all of them in its one compiled graph (compiled on
     the first step, which is eager: Πm has no pair yet)."""
     for pair in pairs:
-        p = pair.predictor
-        p._inputs.append(pair.x[:, None].clone())
-        p._states.append(pair.before)
-        p.stats["x"].add(pair.x)
-        p.stats["y"].add(pair.target)
-    targets = [_targets(pair.predictor, pair.target[:, None]) for pair in pairs]
-    for pair in pairs:
-        pair.predictor._remember(pair.x, pair.target, pair.before)
+        pair.predictor._inputs.append(pair.x[:, None].clone())
+        pair.predictor._states.append(pair.before)
     if training is not None and len(pairs) == len(training.predictors):
-        args = zip(pairs, targets, strict=True)
-        training([training.args(pair.predictor, pair.cache[1], t, pair.before) for pair, t in args])
+        training(pairs)  # the statistics and the ring too
     else:
+        for pair in pairs:
+            p = pair.predictor
+            p.stats["x"].add(pair.x)
+            p.stats["y"].add(pair.target)
+        targets = [_targets(pair.predictor, pair.target[:, None]) for pair in pairs]
+        for pair in pairs:
+            pair.predictor._remember(pair.x, pair.target, pair.before)
         if training is not None:
             training.warm()
         _learn_eager(pairs, targets)
@@ -200,10 +209,11 @@ def _rows(p: NeuralPredictor) -> Tensor:
     return p.rng.bits((p.replay_updates, p.replay_batch)) % kept
 
 
-def draws(p: NeuralPredictor, rows: Tensor, memory: Tensor | None = None) -> list[Pairs]:
+def draws(p: NeuralPredictor, rows: Tensor, memory: Tensor | None = None, stats: Any = None) -> list[Pairs]:
     """The replay batches of :meth:`NeuralPredictor._replay` at ``rows (A, U, B)`` of the ring
-    (``memory``, default ``p.memory``), inputs and targets standardised: gathered from the ring
-    and standardised at once (the statistics do not change during the replay)."""
+    (``memory``, default ``p.memory``), inputs and targets standardised by ``stats`` (those of
+    the inputs and targets, default ``p.stats``'): gathered from the ring and standardised at
+    once (the statistics do not change during the replay)."""
     agent = torch.arange(p.agents, device=p.device)[:, None, None]
     batch = (p.memory if memory is None else memory)[agent, rows]  # (A, U, B, F)
     x, target = batch[..., : p.in_dim], batch[..., p.in_dim : p.in_dim + p.out_dim]
@@ -213,22 +223,27 @@ def draws(p: NeuralPredictor, rows: Tensor, memory: Tensor | None = None) -> lis
         states = list(zip(*(part.unbind(1) for part in state if isinstance(part, Tensor)), strict=True))
     elif isinstance(state, Tensor):
         states = list(state.unbind(1))
-    x, target = _inputs(p, x), _targets(p, target)
+    moments = (p.stats["x"], p.stats["y"]) if stats is None else stats
+    x, target = _inputs(p, x, moments[0]), _targets(p, target, moments[1])
     return list(zip(x.unbind(1), target.unbind(1), states, strict=True))
 
 
-def _inputs(p: NeuralPredictor, x: Tensor) -> Tensor:
-    """``NeuralPredictor.forward``'s standardisation of ``x (A, ..., D_in)``, any leading shape."""
+def _inputs(p: NeuralPredictor, x: Tensor, moments: Any = None) -> Tensor:
+    """``NeuralPredictor.forward``'s standardisation of ``x (A, ..., D_in)``, any leading shape
+    (``moments``: the inputs' statistics, default ``p.stats["x"]``)."""
     if not p.standardise:
         return x
     if p.inputs == "running":
-        return _scale(p.stats["x"], x)
+        return _scale(p.stats["x"] if moments is None else moments, x)
     return (x - 0.5) * SQRT_12
 
 
-def _targets(p: NeuralPredictor, target: Tensor) -> Tensor:
-    """``NeuralPredictor._step``'s standardisation of ``target (A, ..., D_out)``."""
-    return _scale(p.stats["y"], target) if p.standardise else target
+def _targets(p: NeuralPredictor, target: Tensor, moments: Any = None) -> Tensor:
+    """``NeuralPredictor._step``'s standardisation of ``target (A, ..., D_out)`` (``moments``:
+    the targets' statistics, default ``p.stats["y"]``)."""
+    if not p.standardise:
+        return target
+    return _scale(p.stats["y"] if moments is None else moments, target)
 
 
 def _scale(moments: RunningMoments, value: Tensor) -> Tensor:

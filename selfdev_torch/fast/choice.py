@@ -1,0 +1,113 @@
+"""``compile=true``: the neural step's choice of ``M(t)`` as one compiled graph.
+
+:meth:`Agent.choose` (generate, clip to reach, anticipate over candidates × horizon, evaluate,
+select: eq 15 and section 2.5) and Πm's advance over ``SM(t−1)`` before it, traced from the
+agent's own code, so the graph is :meth:`Actuation.act` itself. What changes from step to step
+in Python becomes tensors, so one graph serves the run: the devices' warm-up ties (from the
+pairs each has seen), whether there is an ``SM(t−1)`` to advance over, and the actuation
+stream's draws, made in the graph from its key and the hashes of its counters
+(:func:`selfdev_torch.rng.draw_bits`: the numbers :meth:`AgentRNG.uniform` gives). The warm-up's
+mirrored moves (one candidate) run eagerly. Compiled as :mod:`selfdev_torch.fast.compiled`'s
+graphs are (``fullgraph``, shapes fixed, the guards skipped after the first call).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import torch
+from torch.utils._pytree import tree_map
+
+from selfdev_torch.actuation import GridCandidates, RandomCandidates
+from selfdev_torch.agent import Agent
+from selfdev_torch.fast.compiled import _checked, _compile
+from selfdev_torch.fast.neural import choose
+from selfdev_torch.predictors.base import Devices, squeeze_state
+from selfdev_torch.predictors.neural import NeuralPredictor
+from selfdev_torch.rng import _MASK32, _mix32, draw_bits, to_uniform
+from selfdev_torch.types import State, Tensor
+
+
+class Tied:
+    """A neural device as the rollout reads it: :meth:`NeuralPredictor.predict` with the warm-up's
+    tie (the mean target seen, 0.5 before any) chosen by the tensor ``seen`` (the pairs it has
+    learned), not by Python (a graph for each would be compiled)."""
+
+    def __init__(self, predictor: NeuralPredictor, seen: Tensor) -> None:
+        self.predictor = predictor
+        self.tied, self.unseen = seen < predictor.warmup, seen == 0
+
+    def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
+        p = self.predictor
+        y, state = p.forward(x, state)
+        tie = torch.where(self.unseen, 0.5, p.stats["y"].mean)[:, None]
+        return torch.where(self.tied, tie, p._unscale(y)), state
+
+
+class Salted:
+    """:meth:`AgentRNG.uniform` in the graph: draw ``i`` of the step is that of counter
+    ``counter + i`` of the stream ``key``, the same numbers."""
+
+    def __init__(self, key: Tensor, counter: Tensor) -> None:
+        self.key, self.counter, self.drawn = key, counter, 0
+        self.device = key.device
+
+    def uniform(self, shape: tuple[int, ...], low: float = 0.0, high: float = 1.0) -> Tensor:
+        salt = _mix32((self.counter + self.drawn) & _MASK32)
+        self.drawn += 1
+        bits = draw_bits(self.key, salt, math.prod(shape))
+        return to_uniform(bits.reshape(self.key.shape[0], *shape), low, high)
+
+
+def draws(agent: Agent) -> int:
+    """The actuation stream's draws in a choice: random candidates, the lottery, epsilon's."""
+    actuation = agent.actuation
+    return (type(actuation.generator) is RandomCandidates) + 1 + (actuation.epsilon > 0.0)
+
+
+class CompiledChoice:
+    """Πm's advance and :meth:`Agent.choose` as one graph (module doc); returns the normalised
+    ``M(t)`` and its ``R``, as :meth:`Agent.choose` does."""
+
+    def __init__(self, agent: Agent) -> None:
+        self.agent, self.draws = agent, draws(agent)
+        generator = agent.actuation.generator
+        if isinstance(generator, GridCandidates):  # moved once, here: the graph then reads it
+            generator.grid = generator.grid.to(agent.device)
+        self.compiled = _compile(self._choose, agent.device)
+        self.checked = False  # called once with its guards (compiled._checked)
+
+    def __call__(self) -> tuple[Tensor, Tensor]:
+        a = self.agent
+        if a._undo() is not None:  # a mirrored move: one candidate, eagerly
+            return choose(a)
+        first = a.sm_previous is None
+        previous = a.sm if first else a.sm_previous  # read only when there is one
+        seen = torch.tensor([p.seen for p in a.predictors] + [a.rng._counter, first], device=a.device)
+        a.rng._counter += self.draws
+        with _checked(self.checked), warnings.catch_warnings():
+            # clip_to_reach's cached mask is traced as a plain function: the same tensor
+            warnings.filterwarnings("ignore", "Dynamo detected a call to a `functools.lru_cache`")
+            command, expected = self.compiled(a.s, a.motiv, previous, seen, tuple(a.states), a.rng._key)
+        self.checked = True
+        if a.device.type == "cuda":  # CUDA graphs' outputs are overwritten by the next call
+            command, expected = command.clone(), expected.clone()
+        return command, expected
+
+    def _choose(
+        self, s: Tensor, motiv: Tensor, previous: Tensor, seen: Tensor, states: tuple, key: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """The traced choice; ``seen``: each device's pairs, the stream's counter, whether this is
+        the first step (no ``SM(t−1)``: Πm's state is not advanced)."""
+        a = self.agent
+        pm = a.predictors.m
+        state_m = states[0]
+        if state_m is not None:
+            _, advanced = pm.forward(previous[:, None], state_m)
+            keep = seen[4] > 0  # the first step: no SM(t-1) to advance over
+            state_m = tree_map(lambda new, old: torch.where(keep, old, new), squeeze_state(advanced), state_m)
+        devices = Devices(*(Tied(p, seen[d]) for d, p in enumerate(a.predictors)))
+        bounds = a.normalisation.reach(s) if a.actuation.reachable else None
+        states = Devices(state_m, *states[1:])
+        return a.actuation.act(s, motiv, devices, states, Salted(key, seen[3]), bounds)  # type: ignore[arg-type]
