@@ -28,6 +28,11 @@ from selfdev_torch.predictors.neural import NeuralPredictor
 from selfdev_torch.rng import _MASK32, _mix32, draw_bits, to_uniform
 from selfdev_torch.types import State, Tensor
 
+# the choice's kernels unvectorised: vectorised, their rounding depended on the population size
+# (agent 1 of 3 got a reward 1 ulp from its run alone's, at step 25 of the test); one agent's
+# compiled step measured as fast either way (549 and 550 against 538 and 436 steps/s)
+SCALAR = {"cpp.simdlen": 1}
+
 
 class Tied:
     """A neural device as the rollout reads it: :meth:`NeuralPredictor.predict` with the warm-up's
@@ -75,7 +80,7 @@ class CompiledChoice:
         generator = agent.actuation.generator
         if isinstance(generator, GridCandidates):  # moved once, here: the graph then reads it
             generator.grid = generator.grid.to(agent.device)
-        self.compiled = _compile(self._choose, agent.device)
+        self.compiled = _compile(self._choose, agent.device, **SCALAR)
         self.checked = False  # called once with its guards (compiled._checked)
 
     def __call__(self) -> tuple[Tensor, Tensor]:

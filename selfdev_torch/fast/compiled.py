@@ -44,11 +44,11 @@ CPU_OPTIONS["unsafe_marked_cacheable_functions"] = {
 }
 
 
-def _compile(function: Any, device: torch.device) -> Any:
+def _compile(function: Any, device: torch.device, **options: Any) -> Any:
     """``torch.compile`` of one graph, shapes fixed; on CUDA with CUDA graphs (``reduce-overhead``)."""
     if device.type == "cuda":
         return torch.compile(function, fullgraph=True, dynamic=False, mode="reduce-overhead")
-    return torch.compile(function, fullgraph=True, dynamic=False, options=CPU_OPTIONS)
+    return torch.compile(function, fullgraph=True, dynamic=False, options={**CPU_OPTIONS, **options})
 
 
 def _checked(checked: bool) -> contextlib.AbstractContextManager:
