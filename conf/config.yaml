@@ -21,15 +21,14 @@ device: cpu          # cpu, cuda or cuda:<index>
 compile: auto        # auto/true: the fast step where the run's parts allow it (selfdev_torch/fast; else the
                      # run is eager and metrics.json's `step` says why); false: the eager step, the reference.
                      # true also compiles the neural step (torch.compile; README "Speed"). auto compiles it
-                     # only for one agent and 50,000 steps or more (fast/dispatch.py COMPILE_FROM_STEPS).
-                     # Measured (Elman, default training, 2 busy cores): compiling took 91 s with an empty
-                     # cache, 6 s from it; one agent ran 310 against 161 steps/s (3 ms a step saved, so
-                     # 30,000 steps repay an empty cache; 324 against 155 since the guards are skipped,
-                     # 3.4 ms, 27,000 steps); 1,024 agents 1,405 against 1,222 agent-steps/s
-                     # with default training and slower with the plain one (7,511 against 9,535). With the
-                     # replay loop inside the training graph (load 2): 254 against 111 steps/s (5 ms a
-                     # step saved), compiling 78 s with an empty cache (15,000 steps), 6 s from it. Other
-                     # runs stay on the exact uncompiled fast step, bit for bit the eager one
+                     # only for one agent and 20,000 steps or more (fast/dispatch.py COMPILE_FROM_STEPS).
+                     # Measured (Elman, N=25, T=5, one agent, load about 1.3, scripts/benchmark.py, 300
+                     # steps), with the choice and the learn's bookkeeping in the graphs: default training
+                     # 495 against 144 steps/s uncompiled (4.9 ms a step saved), compiling 70 s with an
+                     # empty cache (14,000 steps repay it), 5.4 s from it; plain training 930 against 528
+                     # (0.8 ms), 18 s empty (22,000 steps), 1.2 s from it. (Before: 50,000, when compiling
+                     # saved 3-5 ms a step.) 1,024 agents measured no faster compiled (before). Other runs stay on
+                     # the exact uncompiled fast step, bit for bit the eager one
 threads: 1           # torch CPU threads, a ceiling: the loop uses one while more would be slower (README
                      # "Speed"); the per-step tensors are small, so 1 is fastest up to a few hundred agents
                      # (null: torch's default)

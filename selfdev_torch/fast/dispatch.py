@@ -41,7 +41,7 @@ def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
 
 
 # compile=auto compiles the neural step of one agent from this many steps on (conf/config.yaml says why)
-COMPILE_FROM_STEPS = 50_000
+COMPILE_FROM_STEPS = 20_000
 
 
 def compiles(mode: str, steps: int, agents: int) -> bool:
