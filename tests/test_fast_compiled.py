@@ -20,7 +20,7 @@ from test_fast_neural import ELMAN, PLAIN, _cfg, assert_population_equals_alone 
 
 from selfdev_torch import fast, robustness
 from selfdev_torch.analysis import Scene
-from selfdev_torch.fast import compiled, dispatch
+from selfdev_torch.fast import choice, compiled, dispatch
 from selfdev_torch.fast.dispatch import simulation_for
 from selfdev_torch.fast.neural import FastNeuralSimulation
 from selfdev_torch.outputs import Recorder
@@ -80,14 +80,20 @@ def _trained(overrides: list[str], steps: int, compile_value: str, unrolled: boo
     cfg.compile = compile_value
     agent, env, _ = build(cfg)
     simulation = simulation_for(cfg, agent, env)
-    if compile_value == "true":  # the functions torch.compile would trace, run as Python
-        training = simulation.training
-        training.train, training.unrolled = training._train, unrolled
-        simulation.choice.compiled = simulation.choice._choose  # Actuation.act, given the Tied devices
+    if compile_value == "true":
+        _uncompiled(simulation, unrolled)
     torch.manual_seed(0)
     for _ in range(steps):
         simulation.step()
     return simulation.state_dict()
+
+
+def _uncompiled(simulation: FastNeuralSimulation, unrolled: bool = False) -> FastNeuralSimulation:
+    """``simulation`` (``compile=true``) with the functions torch.compile would trace run as Python."""
+    training = simulation.training
+    training.train, training.unrolled = training._train, unrolled
+    simulation.choice.compiled = simulation.choice._choose  # Actuation.act, given the Tied devices
+    return simulation
 
 
 # devices of other replay counts: Πmotiv's replay loop stops early, Πs has none
@@ -120,6 +126,30 @@ def test_the_compiled_training_is_the_eager_training_run_uncompiled(name):
     close(eager["agent"]["predictors"], fused["agent"]["predictors"], "predictors", 1e-5)
     if name == "uneven":  # CUDA's unrolled loop (its slices laid out otherwise: the same within rounding)
         close(fused, _trained(overrides, 25, "true", unrolled=True), "unrolled", 1e-5)
+
+
+def test_the_choice_draws_in_the_graph_are_the_streams_own(make_cfg):
+    agent, _, _ = build(make_cfg("predictor=elman", agents=3))
+    twin = copy.deepcopy(agent.rng)
+    salted = choice.Salted(agent.rng._key, torch.tensor(agent.rng._counter))
+    for shape in [(25, 2), (25,), ()]:  # random candidates, the lottery, epsilon's draw
+        assert torch.equal(salted.uniform(shape), twin.uniform(shape))
+
+
+def test_the_compiled_choice_is_the_eager_choice_run_uncompiled():
+    """Random candidates, epsilon's draws and the mirrored warm-up moves (run eagerly) through the
+    choice's graph code, step by step from the eager run's state: the eager step's rows and state
+    within float32 rounding, the actuation stream advanced as far."""
+    overrides = ["predictor=elman", "actuation=random", "actuation.candidates=25", "actuation.horizon=3"]
+    overrides += ["actuation.epsilon=0.2", "actuation.warmup_moves=mirrored", "predictor.warmup=10"]
+    overrides += ["predictor.replay_batch=16"]
+    eager = simulation_for(*_built(overrides, 25, 3, "auto"))
+    fused = _uncompiled(simulation_for(*_built(overrides, 25, 3, "true")))
+    for t in range(25):  # each step from the eager run's state
+        fused.load_state_dict(copy.deepcopy(eager.state_dict()))
+        close(eager.step(), fused.step(), f"step {t}")
+        close(eager.state_dict(), fused.state_dict(), f"step {t} state")
+    assert eager.agent.rng._counter == fused.agent.rng._counter > 25
 
 
 @pytest.mark.parametrize(
