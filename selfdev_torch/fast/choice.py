@@ -81,7 +81,7 @@ class CompiledChoice:
         if isinstance(generator, GridCandidates):  # moved once, here: the graph then reads it
             generator.grid = generator.grid.to(agent.device)
         self.compiled = _compile(self._choose, agent.device, **SCALAR)
-        self.checked = False  # called once with its guards (compiled._checked)
+        self.checked = 0  # the threads of its call with its guards (compiled._checked)
 
     def __call__(self) -> tuple[Tensor, Tensor]:
         a = self.agent
@@ -95,7 +95,7 @@ class CompiledChoice:
             # clip_to_reach's cached mask is traced as a plain function: the same tensor
             warnings.filterwarnings("ignore", "Dynamo detected a call to a `functools.lru_cache`")
             command, expected = self.compiled(a.s, a.motiv, previous, seen, tuple(a.states), a.rng._key)
-        self.checked = True
+        self.checked = torch.get_num_threads()
         if a.device.type == "cuda":  # CUDA graphs' outputs are overwritten by the next call
             command, expected = command.clone(), expected.clone()
         return command, expected

@@ -51,15 +51,17 @@ def _compile(function: Any, device: torch.device, **options: Any) -> Any:
     return torch.compile(function, fullgraph=True, dynamic=False, options={**CPU_OPTIONS, **options})
 
 
-def _checked(checked: bool) -> contextlib.AbstractContextManager:
+def _checked(checked: int) -> contextlib.AbstractContextManager:
     """The stance of a run's graph calls: with dynamo's guards (each input's size, stride, dtype,
-    the constants read) until the run's graphs have been called once with them (``checked``),
-    then without (``skip_guard_eval_unsafe``; only guards that tell cached graphs apart run, so
-    runs of other shapes in the process still get their own). Safe because nothing a guard
-    checks changes during a run: shapes are fixed and the warm-up's tie is a tensor (a test
-    runs a compiled run across the warm-up's end with recompiling an error). Measured about 5%
-    faster for one agent."""
-    if not checked:
+    the constants read) until the run's graphs have been called once with them at the present
+    thread count (``checked``: the thread count of that call, 0 before it), then without
+    (``skip_guard_eval_unsafe``; only guards that tell cached graphs apart run, so runs of other
+    shapes in the process still get their own). Safe because nothing a guard checks changes
+    during a run but the threads (the tuner's trials, fast/threads.py; a change of them
+    recompiled, an error without the guards): shapes are fixed and the warm-up's tie is a tensor
+    (a test runs a compiled run across the warm-up's end with recompiling an error). Measured
+    about 5% faster for one agent."""
+    if checked != torch.get_num_threads():
         return contextlib.nullcontext()
     return torch.compiler.set_stance(skip_guard_eval_unsafe=True)
 
@@ -90,7 +92,7 @@ class CompiledTraining:
         # on CUDA the loop is unrolled: a graph with a loop is not captured as a CUDA graph
         self.unrolled = predictors.m.device.type == "cuda"
         self.train = _compile(self._train, predictors.m.device)
-        self.checked = False  # called once on the run's tensors with its guards (_checked)
+        self.checked = 0  # the threads of its call with its guards on the run's tensors (_checked)
 
     def _train(self, devices: list[dict[str, Any]], numbers: Tensor) -> list:
         """The step's learn of the three devices, made in their tensors: each pair added to the
@@ -162,7 +164,7 @@ class CompiledTraining:
         numbers = torch.tensor([_numbers(pair.predictor) for pair in pairs], device=self.predictors.m.device)
         with _checked(self.checked):
             stats = self.train([_device_args(pair) for pair in pairs], numbers)
-        self.checked = True
+        self.checked = torch.get_num_threads()
         if self.unrolled:  # on CUDA: CUDA graphs' outputs are overwritten by the next call
             stats = torch.utils._pytree.tree_map(torch.clone, stats)
         # new tensors, as RunningMoments.add makes: copied into the old ones inside the graph,
