@@ -20,7 +20,7 @@ from test_fast_neural import ELMAN, PLAIN, _cfg, assert_population_equals_alone 
 
 from selfdev_torch import fast, robustness
 from selfdev_torch.analysis import Scene
-from selfdev_torch.fast import compiled, dispatch
+from selfdev_torch.fast import choice, compiled, dispatch
 from selfdev_torch.fast.dispatch import simulation_for
 from selfdev_torch.fast.neural import FastNeuralSimulation
 from selfdev_torch.outputs import Recorder
@@ -67,7 +67,8 @@ def test_the_replay_draws_in_the_graph_are_the_streams_own(make_cfg):
     p = agent.predictors.s
     p.seen = 7  # 8 pairs kept
     twin = copy.deepcopy(p.rng)
-    rows = compiled._rows(p, *compiled._draw(p))
+    _, _, kept, salt, _ = torch.tensor(compiled._numbers(p))
+    rows = compiled._rows(p, p.rng._key, salt, kept)
     assert torch.equal(rows, twin.bits((p.replay_updates, p.replay_batch)) % 8)
     assert p.rng._counter == twin._counter  # the stream advanced as the eager draw advances it
 
@@ -79,15 +80,20 @@ def _trained(overrides: list[str], steps: int, compile_value: str, unrolled: boo
     cfg.compile = compile_value
     agent, env, _ = build(cfg)
     simulation = simulation_for(cfg, agent, env)
-    if compile_value == "true":  # the functions torch.compile would trace, run as Python
-        training = simulation.training
-        training.train, training.unrolled = training._train, unrolled
-        rollout = agent.actuation.anticipate
-        rollout.compiled = rollout.eager  # Actuation.anticipate, given the Tied devices
+    if compile_value == "true":
+        _uncompiled(simulation, unrolled)
     torch.manual_seed(0)
     for _ in range(steps):
         simulation.step()
     return simulation.state_dict()
+
+
+def _uncompiled(simulation: FastNeuralSimulation, unrolled: bool = False) -> FastNeuralSimulation:
+    """``simulation`` (``compile=true``) with the functions torch.compile would trace run as Python."""
+    training = simulation.training
+    training.train, training.unrolled = training._train, unrolled
+    simulation.choice.compiled = simulation.choice._choose  # Actuation.act, given the Tied devices
+    return simulation
 
 
 # devices of other replay counts: Πmotiv's replay loop stops early, Πs has none
@@ -120,6 +126,30 @@ def test_the_compiled_training_is_the_eager_training_run_uncompiled(name):
     close(eager["agent"]["predictors"], fused["agent"]["predictors"], "predictors", 1e-5)
     if name == "uneven":  # CUDA's unrolled loop (its slices laid out otherwise: the same within rounding)
         close(fused, _trained(overrides, 25, "true", unrolled=True), "unrolled", 1e-5)
+
+
+def test_the_choice_draws_in_the_graph_are_the_streams_own(make_cfg):
+    agent, _, _ = build(make_cfg("predictor=elman", agents=3))
+    twin = copy.deepcopy(agent.rng)
+    salted = choice.Salted(agent.rng._key, torch.tensor(agent.rng._counter))
+    for shape in [(25, 2), (25,), ()]:  # random candidates, the lottery, epsilon's draw
+        assert torch.equal(salted.uniform(shape), twin.uniform(shape))
+
+
+def test_the_compiled_choice_is_the_eager_choice_run_uncompiled():
+    """Random candidates, epsilon's draws and the mirrored warm-up moves (run eagerly) through the
+    choice's graph code, step by step from the eager run's state: the eager step's rows and state
+    within float32 rounding, the actuation stream advanced as far."""
+    overrides = ["predictor=elman", "actuation=random", "actuation.candidates=25", "actuation.horizon=3"]
+    overrides += ["actuation.epsilon=0.2", "actuation.warmup_moves=mirrored", "predictor.warmup=10"]
+    overrides += ["predictor.replay_batch=16"]
+    eager = simulation_for(*_built(overrides, 25, 3, "auto"))
+    fused = _uncompiled(simulation_for(*_built(overrides, 25, 3, "true")))
+    for t in range(25):  # each step from the eager run's state
+        fused.load_state_dict(copy.deepcopy(eager.state_dict()))
+        close(eager.step(), fused.step(), f"step {t}")
+        close(eager.state_dict(), fused.state_dict(), f"step {t} state")
+    assert eager.agent.rng._counter == fused.agent.rng._counter > 25
 
 
 @pytest.mark.parametrize(
@@ -173,20 +203,18 @@ def test_compiled_step_equals_the_eager_step_on_the_same_inputs(overrides):
 @pytest.mark.slow
 def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch):
     """The premise of skipping dynamo's guards once a run's graphs were called (compiled._checked):
-    with the guards evaluated at every call, a run across the warm-up's end compiles nothing after
-    each graph's first call (recompiling is an error from then on)."""
+    with the guards evaluated at every call, a run across the warm-up's end compiles nothing
+    after its first step (recompiling is an error from then on), so all compiling falls in
+    ``compile_s``."""
     monkeypatch.setattr(compiled, "_checked", lambda checked: contextlib.nullcontext())
     cfg, agent, env = _built([*SHORT, "seed=3"], 60, 2, "true")
     simulation = simulation_for(cfg, agent, env)
-    rollout, training = agent.actuation.anticipate, simulation.training
-    steps = 0
-    while not (rollout.checked and training.checked):  # the rollout's first graph call ends the warm-up
-        simulation.step()
-        steps += 1
-    assert 1 < steps < 60
+    simulation.step()  # compiles the choice and, on placeholders, the training
+    assert simulation.choice.checked and not simulation.training.checked
     with torch.compiler.set_stance("fail_on_recompile"):
-        for _ in range(40):
+        for _ in range(59):  # the training's first call on the run's tensors, the warm-up's end
             simulation.step()
+    assert simulation.training.checked
 
 
 @pytest.mark.slow
