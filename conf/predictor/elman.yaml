@@ -2,6 +2,9 @@
 _target_: selfdev_torch.predictors.Elman
 _partial_: true       # the agent fills in agents, in/out dims, random stream and device
 hidden: 12            # hidden/context units (the paper's 12)
+                      # light_stability, seeds 5000-12000 x 8 agents, 1500 steps: 24 units tracked at
+                      # least 7 of 8 in every population (62/64), 12 in 7 of 8 populations (59/64);
+                      # docs/comparison/online_training.md "Per population"
 bptt: 1               # truncated-BPTT window k; 1 is the paper's training (context as an input)
 # Online training (selfdev_torch/predictors/neural.py; README "Neural predictors" gives the
 # measurements behind each value, and how to switch them off for the paper's plain training:

@@ -2,6 +2,8 @@
 _target_: selfdev_torch.predictors.GRU
 _partial_: true
 hidden: 12            # hidden units (as many as the paper's Elman network)
+                      # light_stability, seeds 5000-12000 x 8 agents, 1500 steps: 12 tracked 57/64, 24
+                      # 59/64, 32 54/64: none has 7 of 8 in every population (docs/comparison/online_training.md)
 bptt: 1               # truncated-BPTT window k, in steps
 # Online training (selfdev_torch/predictors/neural.py; README "Neural predictors" gives the
 # measurements behind each value, and how to switch them off for the paper's plain training:
