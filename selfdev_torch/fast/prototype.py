@@ -108,9 +108,8 @@ class FastSimulation(Simulation):
         """Πm's learn of ``SM(t−1) → M(t)`` (eq 12); returns its error."""
         a = self.agent
         pm = a.predictors.m
-        if self.shared_m and self.kept:
-            return pm.learn_from(a.sm_previous, command, self.found_sm, self.key_sm)
-        return pm.learn_from(a.sm_previous, command, pm.search(a.sm_previous), self.key_sm)
+        found = self.found_sm if self.shared_m and self.kept else pm.search(a.sm_previous)
+        return pm.learn_from(a.sm_previous, command, found, self.key_sm)
 
     def _lottery(self, rng: AgentRNG, count: int) -> Lookahead:
         """The selection's stream, its draws made many steps at a time."""
