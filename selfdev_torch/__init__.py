@@ -1,6 +1,15 @@
 """selfdev_torch: Kaplan & Oudeyer's self-developing device, for populations of agents, in PyTorch."""
 
-from selfdev_torch.runs import Run, load_run
+import os
+
+# MKL's batched matrix product (torch.bmm with two or more agents) and its plain one (one agent)
+# round differently on some CPUs (measured on an AVX2 AMD EPYC: a (6, 64) @ (64, 5) product
+# differs in 296 of 300 draws), which would break "agent i of a population equals seed s + i
+# alone". MKL's strict reproducible mode makes them agree (0 of 300) at no measured cost; MKL
+# reads it at its first product, so it is set before torch runs one (a value of the user's stays).
+os.environ.setdefault("MKL_CBWR", "AUTO,STRICT")
+
+from selfdev_torch.runs import Run, load_run  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -240,3 +240,12 @@ def test_optimizer_override(option, ensemble):
             assert isinstance(network.optimizer, torch.optim.Adam)
             assert network.optimizer.param_groups[0]["lr"] == 0.01
         exercise(predictor, out_dim)
+
+
+def test_batched_and_single_products_round_alike():
+    """selfdev_torch sets MKL's strict mode at import: a product's slice for one agent equals the
+    product of that agent alone (without it, 296 of 300 draws differed on an AVX2 AMD EPYC)."""
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(50):
+        a, b = torch.randn(3, 6, 64, generator=generator), torch.randn(3, 64, 5, generator=generator)
+        assert torch.equal(torch.bmm(a, b)[1:2], torch.bmm(a[1:2], b[1:2]))
