@@ -252,6 +252,9 @@ class CEM(Actuation):
             clipped) or ``spread`` (the draws stay on the motor range for the refit; the
             commands scored and executed are mapped onto the reach, :func:`spread_over_reach`;
             not measured with CEM).
+        tie_tolerance: as the grid's, for the diagnostics' count of tied candidates only: the
+            pick is the best drawn, ties to the earliest, whatever the tolerance (a preset's,
+            light_stability's, composes with ``actuation=cem`` and leaves its choices as they are).
         reward: the :class:`Reward` of eq 11.
     """
 
@@ -271,6 +274,7 @@ class CEM(Actuation):
         warmup_moves: str = "random",
         near_limits: str = "clip",
         first_draw: str = "normal",
+        tie_tolerance: float = 0.0,
         *,
         reward: Reward,
     ) -> None:
@@ -280,7 +284,7 @@ class CEM(Actuation):
             horizon,
             RandomCandidates,
             0.0,
-            0.0,
+            tie_tolerance,
             reachable,
             warmup_moves,
             near_limits,

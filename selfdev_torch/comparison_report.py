@@ -75,7 +75,7 @@ def markdown(groups: list[Group], stats: list[dict], failed: list[str]) -> str:
     errors = markdown_table(
         [*first, "device", "seeds", "steps", "final error", "AUC"],
         (
-            [*head(g), DEVICE_NAMES[d], s["seeds"], g.steps]
+            [*head(g), DEVICE_NAMES[d], str(s["seeds"]), str(g.steps)]
             + [pair_text(s["devices"][d]["final"]), pair_text(s["devices"][d]["auc"], 2)]
             for g, s in zip(groups, stats, strict=True)
             for d in DEVICES

@@ -214,6 +214,7 @@ def test_a_nan_anticipated_is_reported_not_planned_around():
         ({"plan": "all"}, "plan", "first, sequence"),
         ({"first_draw": "grid"}, "first_draw", "normal, uniform"),
         ({"horizon": 0}, "horizon", ">= 1"),
+        ({"tie_tolerance": -1.0}, "tie_tolerance", ">= 0.0"),
     ],
 )
 def test_bad_settings_are_one_line_config_errors(kwargs, key, allowed):
@@ -239,3 +240,14 @@ def test_the_app_names_a_bad_key():
     with pytest.raises(ConfigError) as info:
         build(compose_config(["actuation=cem", "actuation.elites=17"]))
     assert info.value.key == "actuation.elites"
+
+
+def test_a_presets_tie_tolerance_composes_and_leaves_the_choice_as_it_was():
+    """light_stability sets the grid's tie_tolerance; with actuation=cem it builds, and CEM's pick
+    (the best drawn, ties to the earliest) is the same bits with and without a tolerance."""
+    agent, _, _ = build(compose_config(["experiment=light_stability", "actuation=cem"]))
+    assert isinstance(agent.actuation, CEM) and agent.actuation.tie_tolerance == 0.0015
+    for motiv in (quadratic, flat):
+        plain = act(cem(iterations=2), predictors=devices(motiv=motiv))
+        tolerant = act(cem(iterations=2, tie_tolerance=0.1), predictors=devices(motiv=motiv))
+        assert torch.equal(plain[0], tolerant[0]) and torch.equal(plain[1], tolerant[1])
