@@ -10,7 +10,8 @@ tie_tolerance: 1.0e-6 # rewards this close to the best count as tied, broken at 
                       # agents still moved at the end of the run (fig 7's stillness); see docs/robustness.md
                       # light_stability, seeds 5000-12000 x 8 agents, 1500 steps, 12-unit Elman: 0.0015 tracked
                       # 7 or 8 in every population (62/64), 1e-6 59/64; GRU 62/64 against
-                      # 57/64 (docs/comparison/online_training.md "Per population")
+                      # 57/64 (docs/comparison/online_training.md "Per population"), so the light_stability
+                      # preset sets 0.0015 (conf/experiment/light_stability.yaml); the others keep 1e-6
 reachable: true       # clip each candidate to the move the head can still make, so every command that
                       # pushes into a head limit becomes the one move that stops there (see actuation.py).
                       # predictability, 32 agents x 3000 steps: 1/32 agents at most 20% of the second
