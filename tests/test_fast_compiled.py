@@ -201,19 +201,25 @@ def test_compiled_step_equals_the_eager_step_on_the_same_inputs(overrides):
 
 
 @pytest.mark.slow
-def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch):
+@pytest.mark.parametrize("threads", [1, 2])
+def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch, threads):
     """The premise of skipping dynamo's guards once a run's graphs were called (compiled._checked):
     with the guards evaluated at every call, a run across the warm-up's end compiles nothing
     after its first step (recompiling is an error from then on), so all compiling falls in
-    ``compile_s``."""
+    ``compile_s``. With ``threads=2`` the thread tuner may run any step at 1 or 2 threads
+    (fast/threads.py): the first step compiles for both, and the steps after it alternate."""
     monkeypatch.setattr(compiled, "_checked", lambda checked: contextlib.nullcontext())
-    cfg, agent, env = _built([*SHORT, "seed=3"], 60, 2, "true")
+    cfg, agent, env = _built([*SHORT, "seed=3", f"threads={threads}"], 60, 2, "true")
     simulation = simulation_for(cfg, agent, env)
-    simulation.step()  # compiles the choice and, on placeholders, the training
-    assert simulation.choice.checked and not simulation.training.checked
-    with torch.compiler.set_stance("fail_on_recompile"):
-        for _ in range(59):  # the training's first call on the run's tensors, the warm-up's end
-            simulation.step()
+    try:
+        simulation.step()  # compiles the choice and, on placeholders, the training
+        assert simulation.choice.checked and not simulation.training.checked
+        with torch.compiler.set_stance("fail_on_recompile"):
+            for t in range(59):  # the training's first call on the run's tensors, the warm-up's end
+                torch.set_num_threads(1 + t % threads)
+                simulation.step()
+    finally:
+        torch.set_num_threads(1)
     assert simulation.training.checked
 
 

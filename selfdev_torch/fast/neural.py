@@ -70,10 +70,12 @@ class FastNeuralSimulation(Simulation):
         if compiled:  # compile=true: choice and training under torch.compile (fast/choice.py, compiled.py)
             from selfdev_torch.fast.choice import CompiledChoice
             from selfdev_torch.fast.compiled import CompiledTraining
+            from selfdev_torch.fast.threads import counts as thread_counts
 
             self.step_kind = "compiled"
-            self.choice = CompiledChoice(agent)
-            self.training = CompiledTraining(agent.predictors)
+            counts = thread_counts(torch.get_num_threads())  # the run loop's tuner's (fast/threads.py)
+            self.choice = CompiledChoice(agent, counts)
+            self.training = CompiledTraining(agent.predictors, counts)
 
     def step(self) -> dict[str, Tensor]:
         with torch.no_grad():

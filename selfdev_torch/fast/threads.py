@@ -16,6 +16,10 @@ instead of 1 ms, and 256 agents' steps ran 3x slower. So:
   says little about its later ones (one thread won there, and a 256-agent run kept one thread
   to its end: half the benchmark's speed, which timed its trial at step 20).
 
+The compiled neural step (``compile=true``) compiles its graphs for 1 and ``threads`` threads in
+its first step (:func:`at_each`), so a trial does not compile inside the timed steps (it did:
+at 1,024 Elman agents, 352 agent-steps/s against 2,879 uncompiled).
+
 The numbers do not depend on the choice: every op of the step splits its work over rows, never
 inside a sum (tests/test_fast.py checks 1 and 2 threads give the same trajectory).
 """
@@ -126,3 +130,25 @@ class ThreadTuner:
         if threads == 1:
             self.interval = min(2 * self.interval, 32 * self.every)
         torch.set_num_threads(threads)
+
+
+def at_each(counts: tuple[int, ...], call: Callable[[], T]) -> T:
+    """``call()`` under each thread count of ``counts`` but the present one, then under the
+    present one (its result returned): a compiled graph is compiled for the thread count it is
+    called at (dynamo guards it; inductor's kernels are written for it), so the compiled step
+    compiles, in its first step, for each count the tuner may choose, and a trial later
+    compiles nothing (tests/test_fast_compiled.py). ``call`` must change nothing the step reads."""
+    present = torch.get_num_threads()
+    try:
+        for count in counts:
+            if count != present:
+                torch.set_num_threads(count)
+                call()
+    finally:
+        torch.set_num_threads(present)
+    return call()
+
+
+def counts(threads: int) -> tuple[int, ...]:
+    """The thread counts a :class:`ThreadTuner` of ``threads`` may use."""
+    return (1,) if threads == 1 else (1, threads)
