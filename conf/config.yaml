@@ -27,8 +27,12 @@ compile: auto        # auto/true: the fast step where the run's parts allow it (
                      # 495 against 144 steps/s uncompiled (4.9 ms a step saved), compiling 70 s with an
                      # empty cache (14,000 steps repay it), 5.4 s from it; plain training 930 against 528
                      # (0.8 ms), 18 s empty (22,000 steps), 1.2 s from it. (Before: 50,000, when compiling
-                     # saved 3-5 ms a step.) 1,024 agents measured no faster compiled (before). Other runs stay on
-                     # the exact uncompiled fast step, bit for bit the eager one
+                     # saved 3-5 ms a step.) Populations stay uncompiled: 1,024 agents, one thread, blocks
+                     # alternated in one process (load 3.1-3.9): default training 529 against 495
+                     # agent-steps/s (1.07x; 846 against 609 in a benchmark run), plain training 2,210
+                     # against 3,356 (0.66x), and compiling the 1,024-agent graphs took 5-6 min per thread
+                     # count with an empty cache. Other runs stay on the exact uncompiled fast step, bit for
+                     # bit the eager one
 threads: 1           # torch CPU threads, a ceiling: the loop uses one while more would be slower (README
                      # "Speed"); the per-step tensors are small, so 1 is fastest up to a few hundred agents
                      # (null: torch's default)

@@ -358,6 +358,7 @@ class Simulation:
     """The closed loop of one population: agent and environment stepping together (docs/architecture.md)."""
 
     step_kind = "eager"  # "fast", or "eager: <why>" (simulation_for; metrics.json's "step")
+    most_threads: int | None = None  # a step's own ceiling on the run's `threads` (fast/threads.py)
 
     def __init__(self, agent: Agent, env: Environment) -> None:
         self.agent, self.env = agent, env
@@ -432,8 +433,7 @@ class Simulation:
         ``after(steps done)`` is called after each step; the loop stops when it returns True.
         """
         bar = tqdm(total=steps, initial=start, unit="step", disable=(not progress) or None, mininterval=0.5)
-        threads = torch.get_num_threads()
-        tuner = ThreadTuner(threads)  # `threads` is a ceiling: never slower than one thread
+        tuner = ThreadTuner.capped(threads := torch.get_num_threads(), self.most_threads)  # a ceiling
         began, shown = time.perf_counter(), 0.0
         try:
             for t in range(start, steps):

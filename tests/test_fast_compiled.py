@@ -19,10 +19,12 @@ import torch
 from test_fast_neural import ELMAN, PLAIN, _cfg, assert_population_equals_alone  # tests/test_fast_neural.py
 
 from selfdev_torch import fast, robustness
+from selfdev_torch import run as run_module
 from selfdev_torch.analysis import Scene
 from selfdev_torch.fast import choice, compiled, dispatch
 from selfdev_torch.fast.dispatch import simulation_for
 from selfdev_torch.fast.neural import FastNeuralSimulation
+from selfdev_torch.fast.threads import ThreadTuner
 from selfdev_torch.outputs import Recorder
 from selfdev_torch.run import build
 from selfdev_torch.stats import mean_ci, wilson_interval
@@ -200,27 +202,38 @@ def test_compiled_step_equals_the_eager_step_on_the_same_inputs(overrides):
     assert _lockstep(overrides, 500, 4) == 500
 
 
+class EagerTuner(ThreadTuner):
+    """A thread tuner that tries its ceiling after every 3 one-thread steps, whatever the load."""
+
+    def __init__(self, threads: int) -> None:
+        super().__init__(threads, every=3, full=lambda: False, min_parallel=0.0)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("threads", [1, 2])
 def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch, threads):
     """The premise of skipping dynamo's guards once a run's graphs were called (compiled._checked):
     with the guards evaluated at every call, a run across the warm-up's end compiles nothing
     after its first step (recompiling is an error from then on), so all compiling falls in
-    ``compile_s``. With ``threads=2`` the thread tuner may run any step at 1 or 2 threads
-    (fast/threads.py): the first step compiles for both, and the steps after it alternate."""
+    ``compile_s``. With ``threads=2`` too, under a thread tuner that would try 2 threads every
+    few steps (a graph is compiled for a thread count): the compiled step runs one thread."""
     monkeypatch.setattr(compiled, "_checked", lambda checked: contextlib.nullcontext())
+    monkeypatch.setattr(run_module, "ThreadTuner", EagerTuner)
     cfg, agent, env = _built([*SHORT, "seed=3", f"threads={threads}"], 60, 2, "true")
     simulation = simulation_for(cfg, agent, env)
+    used, row = [], simulation.row
+    monkeypatch.setattr(simulation, "row", lambda: used.append(torch.get_num_threads()) or row())
+    recorder = Recorder(2, 60, agent.device, cfg.log.flush_every)
     try:
-        simulation.step()  # compiles the choice and, on placeholders, the training
+        simulation.run(1, recorder, progress=False)  # compiles the choice and, on placeholders, the training
         assert simulation.choice.checked and not simulation.training.checked
         with torch.compiler.set_stance("fail_on_recompile"):
-            for t in range(59):  # the training's first call on the run's tensors, the warm-up's end
-                torch.set_num_threads(1 + t % threads)
-                simulation.step()
+            simulation.run(
+                60, recorder, progress=False, start=1
+            )  # the training's first real call, the warm-up's end
     finally:
         torch.set_num_threads(1)
-    assert simulation.training.checked
+    assert simulation.training.checked and used == [1] * 60
 
 
 @pytest.mark.slow

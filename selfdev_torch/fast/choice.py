@@ -23,7 +23,6 @@ from selfdev_torch.actuation import GridCandidates, RandomCandidates
 from selfdev_torch.agent import Agent
 from selfdev_torch.fast.compiled import _checked, _compile
 from selfdev_torch.fast.neural import choose
-from selfdev_torch.fast.threads import at_each
 from selfdev_torch.predictors.base import Devices, squeeze_state
 from selfdev_torch.predictors.neural import NeuralPredictor
 from selfdev_torch.rng import _MASK32, _mix32, draw_bits, to_uniform
@@ -76,14 +75,13 @@ class CompiledChoice:
     """Πm's advance and :meth:`Agent.choose` as one graph (module doc); returns the normalised
     ``M(t)`` and its ``R``, as :meth:`Agent.choose` does."""
 
-    def __init__(self, agent: Agent, counts: tuple[int, ...] = (1,)) -> None:
-        self.agent, self.draws, self.counts = agent, draws(agent), counts
+    def __init__(self, agent: Agent) -> None:
+        self.agent, self.draws = agent, draws(agent)
         generator = agent.actuation.generator
         if isinstance(generator, GridCandidates):  # moved once, here: the graph then reads it
             generator.grid = generator.grid.to(agent.device)
         self.compiled = _compile(self._choose, agent.device, **SCALAR)
         self.checked = 0  # the threads of its call with its guards (compiled._checked)
-        # ``counts``: the thread counts it is compiled for at its first call (threads.at_each)
 
     def __call__(self) -> tuple[Tensor, Tensor]:
         a = self.agent
@@ -96,8 +94,7 @@ class CompiledChoice:
         with _checked(self.checked), warnings.catch_warnings():
             # clip_to_reach's cached mask is traced as a plain function: the same tensor
             warnings.filterwarnings("ignore", "Dynamo detected a call to a `functools.lru_cache`")
-            args = (a.s, a.motiv, previous, seen, tuple(a.states), a.rng._key)
-            command, expected = at_each(() if self.checked else self.counts, lambda: self.compiled(*args))
+            command, expected = self.compiled(a.s, a.motiv, previous, seen, tuple(a.states), a.rng._key)
         self.checked = torch.get_num_threads()
         if a.device.type == "cuda":  # CUDA graphs' outputs are overwritten by the next call
             command, expected = command.clone(), expected.clone()

@@ -27,7 +27,6 @@ import torch
 from torch._higher_order_ops.scan import scan
 
 from selfdev_torch.fast.neural import Pair, _targets, clipped, draws, forward, replays
-from selfdev_torch.fast.threads import at_each
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.predictors.neural import NeuralPredictor, RunningMoments, _parts
 from selfdev_torch.rng import _mix32_int, draw_bits
@@ -58,12 +57,10 @@ def _checked(checked: int) -> contextlib.AbstractContextManager:
     thread count (``checked``: the thread count of that call, 0 before it), then without
     (``skip_guard_eval_unsafe``; only guards that tell cached graphs apart run, so runs of other
     shapes in the process still get their own). Safe because nothing a guard checks changes
-    during a run but the threads (the tuner's trials, fast/threads.py: a graph is compiled for
-    each count the tuner may use in the first step, :func:`~selfdev_torch.fast.threads.at_each`,
-    and a call at another count than the last runs with the guards, which pick its graph):
-    shapes are fixed and the warm-up's tie is a tensor (a test runs a compiled run across the
-    warm-up's end, alternating 1 and 2 threads, with recompiling an error). Measured about 5%
-    faster for one agent."""
+    during a run but the threads (the tuner's trials, fast/threads.py; a change of them
+    recompiled, an error without the guards): shapes are fixed and the warm-up's tie is a tensor
+    (a test runs a compiled run across the warm-up's end with recompiling an error). Measured
+    about 5% faster for one agent."""
     if checked != torch.get_num_threads():
         return contextlib.nullcontext()
     return torch.compiler.set_stance(skip_guard_eval_unsafe=True)
@@ -85,8 +82,8 @@ class CompiledTraining:
     tensor of the counts the eager learn keeps in Python (:func:`_numbers`).
     """
 
-    def __init__(self, predictors: Devices, counts: tuple[int, ...] = (1,)) -> None:
-        self.predictors, self.counts = predictors, counts  # counts: those warm() compiles for
+    def __init__(self, predictors: Devices) -> None:
+        self.predictors = predictors
         self.hyper = [_hyper(p) for p in predictors]  # constants of the graph, read once
         self.updates = [p.replay_updates if replays(p) else 0 for p in predictors]
         # the weights' shapes (the graph reads the weights from its arguments alone: read through
@@ -158,10 +155,9 @@ class CompiledTraining:
         return _adam(self.hyper[d], moments, _flat(grads), size, root)
 
     def warm(self) -> None:
-        """Compiles the graph on placeholders of the run's shapes (nothing of the run changes), for
-        each thread count of ``counts`` (:func:`selfdev_torch.fast.threads.at_each`)."""
+        """Compiles the graph on placeholders of the run's shapes (nothing of the run changes)."""
         numbers = torch.ones(len(self.predictors), 5, dtype=torch.int64, device=self.predictors.m.device)
-        at_each(self.counts, lambda: self.train(list(map(_placeholders, self.predictors)), numbers))
+        self.train(list(map(_placeholders, self.predictors)), numbers)
 
     def __call__(self, pairs: list[Pair]) -> None:
         """The learn of the step's pairs, one per device (its counts advanced here)."""

@@ -70,12 +70,14 @@ class FastNeuralSimulation(Simulation):
         if compiled:  # compile=true: choice and training under torch.compile (fast/choice.py, compiled.py)
             from selfdev_torch.fast.choice import CompiledChoice
             from selfdev_torch.fast.compiled import CompiledTraining
-            from selfdev_torch.fast.threads import counts as thread_counts
 
-            self.step_kind = "compiled"
-            counts = thread_counts(torch.get_num_threads())  # the run loop's tuner's (fast/threads.py)
-            self.choice = CompiledChoice(agent, counts)
-            self.training = CompiledTraining(agent.predictors, counts)
+            # one thread: the graphs are compiled for a thread count (the tuner's trial of another
+            # compiled them again inside the timed steps), their kernels may split a sum over the
+            # threads (a 2-agent run at 1 and 2 threads differed by 1e-5 within 60 steps: the
+            # numbers would follow the tuner's timing), and 2 measured slower there (docs/speed.md)
+            self.step_kind, self.most_threads = "compiled", 1
+            self.choice = CompiledChoice(agent)
+            self.training = CompiledTraining(agent.predictors)
 
     def step(self) -> dict[str, Tensor]:
         with torch.no_grad():

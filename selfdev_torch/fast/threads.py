@@ -16,9 +16,7 @@ instead of 1 ms, and 256 agents' steps ran 3x slower. So:
   says little about its later ones (one thread won there, and a 256-agent run kept one thread
   to its end: half the benchmark's speed, which timed its trial at step 20).
 
-The compiled neural step (``compile=true``) compiles its graphs for 1 and ``threads`` threads in
-its first step (:func:`at_each`), so a trial does not compile inside the timed steps (it did:
-at 1,024 Elman agents, 352 agent-steps/s against 2,879 uncompiled).
+The compiled neural step (``compile=true``) caps it at one thread (fast/neural.py says why).
 
 The numbers do not depend on the choice: every op of the step splits its work over rows, never
 inside a sum (tests/test_fast.py checks 1 and 2 threads give the same trajectory).
@@ -82,6 +80,15 @@ class ThreadTuner:
         self.reference: float | None = None  # the chosen count's step time at the last trial
         self.recent: list[float] = []  # the last steps' times since
 
+    @classmethod
+    def capped(cls, threads: int, most: int | None) -> ThreadTuner:
+        """The tuner of a run of ``threads`` whose step uses at most ``most`` (None: no cap of its
+        own); the cap is set at once, so that the step's first call (a compile) runs under it."""
+        if most is not None and most < threads:
+            threads = most
+            torch.set_num_threads(most)
+        return cls(threads)
+
     def step(self, step: Callable[[], T]) -> T:
         """Runs ``step()`` with the thread count of this point of the schedule."""
         if self.threads == 1:
@@ -130,25 +137,3 @@ class ThreadTuner:
         if threads == 1:
             self.interval = min(2 * self.interval, 32 * self.every)
         torch.set_num_threads(threads)
-
-
-def at_each(counts: tuple[int, ...], call: Callable[[], T]) -> T:
-    """``call()`` under each thread count of ``counts`` but the present one, then under the
-    present one (its result returned): a compiled graph is compiled for the thread count it is
-    called at (dynamo guards it; inductor's kernels are written for it), so the compiled step
-    compiles, in its first step, for each count the tuner may choose, and a trial later
-    compiles nothing (tests/test_fast_compiled.py). ``call`` must change nothing the step reads."""
-    present = torch.get_num_threads()
-    try:
-        for count in counts:
-            if count != present:
-                torch.set_num_threads(count)
-                call()
-    finally:
-        torch.set_num_threads(present)
-    return call()
-
-
-def counts(threads: int) -> tuple[int, ...]:
-    """The thread counts a :class:`ThreadTuner` of ``threads`` may use."""
-    return (1,) if threads == 1 else (1, threads)
