@@ -29,13 +29,13 @@ compile: auto        # auto/true: the fast step where the run's parts allow it (
                      # (0.8 ms), 18 s empty (22,000 steps), 1.2 s from it. (Before: 50,000, when compiling
                      # saved 3-5 ms a step.) Populations stay uncompiled: 1,024 agents, one thread, blocks
                      # alternated in one process (load 3.1-3.9): default training 529 against 495
-                     # agent-steps/s (1.07x; 846 against 609 in a benchmark run), plain training 2,210
-                     # against 3,356 (0.66x), and compiling the 1,024-agent graphs took 5-6 min per thread
-                     # count with an empty cache. Other runs stay on the exact uncompiled fast step, bit for
-                     # bit the eager one
+                     # agent-steps/s (1.07x; 669 against 547 in a benchmark run, 1.22x), plain training
+                     # 2,210 against 3,356 (0.66x; benchmark 0.59x), and compiling the 1,024-agent graphs
+                     # took 5-6 min with an empty cache (docs/speed.md). Other runs stay on the exact
+                     # uncompiled fast step, bit for bit the eager one
 threads: 1           # torch CPU threads, a ceiling: the loop uses one while more would be slower (README
                      # "Speed"); the per-step tensors are small, so 1 is fastest up to a few hundred agents
-                     # (null: torch's default)
+                     # (null: torch's default); a compiled run (compile=true) uses one (fast/neural.py)
 
 log:
   flush_every: 100   # steps between NaN checks / TensorBoard flushes / rows written to the run folder

@@ -57,8 +57,9 @@ def _checked(checked: int) -> contextlib.AbstractContextManager:
     thread count (``checked``: the thread count of that call, 0 before it), then without
     (``skip_guard_eval_unsafe``; only guards that tell cached graphs apart run, so runs of other
     shapes in the process still get their own). Safe because nothing a guard checks changes
-    during a run but the threads (the tuner's trials, fast/threads.py; a change of them
-    recompiled, an error without the guards): shapes are fixed and the warm-up's tie is a tensor
+    during a run (the threads neither: a compiled run uses one, fast/neural.py; a change of them
+    recompiled, an error without the guards; a count not yet called at runs with the guards, so
+    it compiles instead): shapes are fixed and the warm-up's tie is a tensor
     (a test runs a compiled run across the warm-up's end with recompiling an error). Measured
     about 5% faster for one agent."""
     if checked != torch.get_num_threads():
