@@ -233,6 +233,20 @@ def test_the_thread_tuner_keeps_the_faster_count_and_times_again():
         torch.set_num_threads(threads)
 
 
+def test_a_steps_own_thread_cap_is_set_before_its_first_step():
+    from selfdev_torch.fast.threads import ThreadTuner
+
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        assert ThreadTuner.capped(2, None).threads == 2 and torch.get_num_threads() == 2
+        capped = ThreadTuner.capped(2, 1)  # the compiled step's (fast/neural.py)
+        assert capped.threads == 1 and torch.get_num_threads() == 1
+        assert [capped.step(torch.get_num_threads) for _ in range(5)] == [1] * 5
+    finally:
+        torch.set_num_threads(threads)
+
+
 def test_the_thread_tuner_keeps_one_thread_for_short_steps_without_timing_more():
     from selfdev_torch.fast.threads import ThreadTuner
 

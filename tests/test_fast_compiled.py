@@ -169,6 +169,7 @@ def test_compile_auto_compiles_only_runs_long_enough_to_repay_it(make_cfg, value
     agent, env, _ = build(cfg)
     simulation = simulation_for(cfg, agent, env)
     assert type(simulation) is FastNeuralSimulation and simulation.step_kind == kind
+    assert simulation.most_threads == (1 if kind == "compiled" else None)  # compiled: one thread
 
 
 # ---- compiled (slow: each configuration compiles, minutes cold, seconds from the cache) ----
