@@ -16,6 +16,8 @@ instead of 1 ms, and 256 agents' steps ran 3x slower. So:
   says little about its later ones (one thread won there, and a 256-agent run kept one thread
   to its end: half the benchmark's speed, which timed its trial at step 20).
 
+The compiled neural step (``compile=true``) caps it at one thread (fast/neural.py says why).
+
 The numbers do not depend on the choice: every op of the step splits its work over rows, never
 inside a sum (tests/test_fast.py checks 1 and 2 threads give the same trajectory).
 """
@@ -77,6 +79,15 @@ class ThreadTuner:
         self.chosen = 1
         self.reference: float | None = None  # the chosen count's step time at the last trial
         self.recent: list[float] = []  # the last steps' times since
+
+    @classmethod
+    def capped(cls, threads: int, most: int | None) -> ThreadTuner:
+        """The tuner of a run of ``threads`` whose step uses at most ``most`` (None: no cap of its
+        own); the cap is set at once, so that the step's first call (a compile) runs under it."""
+        if most is not None and most < threads:
+            threads = most
+            torch.set_num_threads(most)
+        return cls(threads)
 
     def step(self, step: Callable[[], T]) -> T:
         """Runs ``step()`` with the thread count of this point of the schedule."""
