@@ -32,6 +32,9 @@ from selfdev_torch.types import State, Tensor
 # (agent 1 of 3 got a reward 1 ulp from its run alone's, at step 25 of the test); one agent's
 # compiled step measured as fast either way (549 and 550 against 538 and 436 steps/s)
 SCALAR = {"cpp.simdlen": 1}
+# each device's prediction of its pair of the step before its update (A, 1, D_out) and its
+# state after it (A, H): Πm's of M(t) from SM(t-1) (its advance), Πs's and Πmotiv's from SM(t)
+Ahead = list[tuple[Tensor, State]]
 
 
 class Tied:
@@ -83,10 +86,10 @@ class CompiledChoice:
         self.compiled = _compile(self._choose, agent.device, **SCALAR)
         self.checked = 0  # the threads of its call with its guards (compiled._checked)
 
-    def __call__(self) -> tuple[Tensor, Tensor]:
+    def __call__(self) -> tuple[Tensor, Tensor, Ahead | None]:
         a = self.agent
         if a._undo() is not None:  # a mirrored move: one candidate, eagerly
-            return choose(a)
+            return (*choose(a), None)
         first = a.sm_previous is None
         previous = a.sm if first else a.sm_previous  # read only when there is one
         seen = torch.tensor([p.seen for p in a.predictors] + [a.rng._counter, first], device=a.device)
@@ -94,25 +97,31 @@ class CompiledChoice:
         with _checked(self.checked), warnings.catch_warnings():
             # clip_to_reach's cached mask is traced as a plain function: the same tensor
             warnings.filterwarnings("ignore", "Dynamo detected a call to a `functools.lru_cache`")
-            command, expected = self.compiled(a.s, a.motiv, previous, seen, tuple(a.states), a.rng._key)
+            chosen = self.compiled(a.s, a.motiv, previous, seen, tuple(a.states), a.rng._key)
         self.checked = torch.get_num_threads()
         if a.device.type == "cuda":  # CUDA graphs' outputs are overwritten by the next call
-            command, expected = command.clone(), expected.clone()
-        return command, expected
+            chosen = tree_map(torch.clone, chosen)
+        return chosen
 
     def _choose(
         self, s: Tensor, motiv: Tensor, previous: Tensor, seen: Tensor, states: tuple, key: Tensor
-    ) -> tuple[Tensor, Tensor]:
+    ) -> tuple[Tensor, Tensor, Ahead]:
         """The traced choice; ``seen``: each device's pairs, the stream's counter, whether this is
-        the first step (no ``SM(t−1)``: Πm's state is not advanced)."""
+        the first step (no ``SM(t−1)``: Πm's state is not advanced). Also returns each device's
+        prediction of the step's pair and its state after it (:data:`Ahead`)."""
         a = self.agent
-        pm = a.predictors.m
+        devices = Devices(*(Tied(p, seen[d]) for d, p in enumerate(a.predictors)))
+        predicted_m, advanced = devices.m.predict(previous[:, None], states[0])
         state_m = states[0]
         if state_m is not None:
-            _, advanced = pm.forward(previous[:, None], state_m)
             keep = seen[4] > 0  # the first step: no SM(t-1) to advance over
             state_m = tree_map(lambda new, old: torch.where(keep, old, new), squeeze_state(advanced), state_m)
-        devices = Devices(*(Tied(p, seen[d]) for d, p in enumerate(a.predictors)))
         bounds = a.normalisation.reach(s) if a.actuation.reachable else None
         states = Devices(state_m, *states[1:])
-        return a.actuation.act(s, motiv, devices, states, Salted(key, seen[3]), bounds)  # type: ignore[arg-type]
+        command, expected = a.actuation.act(s, motiv, devices, states, Salted(key, seen[3]), bounds)  # type: ignore[arg-type]
+        sm = torch.cat([command, s], dim=-1)[:, None]  # SM(t), the pair Πs and Πmotiv learn next
+        ahead = [(predicted_m, state_m)]
+        for device, state in zip(devices[1:], states[1:], strict=True):
+            predicted, after = device.predict(sm, state)
+            ahead.append((predicted, squeeze_state(after)))
+        return command, expected, ahead

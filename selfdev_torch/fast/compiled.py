@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 import torch
 from torch._higher_order_ops.scan import scan
 
-from selfdev_torch.fast.neural import Pair, _targets, clipped, draws, forward, replays
+from selfdev_torch.fast.neural import Pair, _inputs, _targets, clipped, draws, forward, replays
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.predictors.neural import NeuralPredictor, RunningMoments, _parts
 from selfdev_torch.rng import _mix32_int, draw_bits
@@ -42,6 +42,12 @@ CPU_OPTIONS: dict[str, Any] = {"size_asserts": False, "alignment_asserts": False
 CPU_OPTIONS["unsafe_marked_cacheable_functions"] = {
     f"torch.ops.higher_order.{name}": torch.__version__ for name in ("scan", "while_loop")
 }
+
+# the training graph's wrapper in C++ (inductor's cpp_wrapper): the Python wrapper allocated each
+# replay update's buffers (about 50 allocations and views an update) and ran the loop in Python;
+# measured for one agent's compiled step 1.25-1.3x faster (two alternating pairs, load 3), the
+# same kernels (so the same numbers)
+TRAINING_OPTIONS: dict[str, Any] = {"cpp_wrapper": True}
 
 
 def _compile(function: Any, device: torch.device, **options: Any) -> Any:
@@ -91,7 +97,7 @@ class CompiledTraining:
         self.shapes = [[tuple(w.shape) for w in p.params.values()] for p in predictors]
         # on CUDA the loop is unrolled: a graph with a loop is not captured as a CUDA graph
         self.unrolled = predictors.m.device.type == "cuda"
-        self.train = _compile(self._train, predictors.m.device)
+        self.train = _compile(self._train, predictors.m.device, **TRAINING_OPTIONS)
         self.checked = 0  # the threads of its call with its guards on the run's tensors (_checked)
 
     def _train(self, devices: list[dict[str, Any]], numbers: Tensor) -> list:
@@ -106,7 +112,9 @@ class CompiledTraining:
             target = _targets(p, args["value"][1][:, None], stats[-1][1])
             sizes, roots = _step_sizes(self.hyper[d], steps, 1 + self.updates[d])
             weights = dict(zip(p.params, args["params"], strict=True))
-            grads = clipped(p, forward(p, args["x"], args["state"], weights), target, weights)
+            scale = Moments(args["moments"][0], args["moments"][1], args["std"])  # the inputs', before
+            x = _inputs(p, args["value"][0][:, None], scale)  # standardised, as the eager forward's
+            grads = clipped(p, forward(p, x, args["state"], weights), target, weights)
             _adam_(self.hyper[d], args, grads, sizes[0], roots[0])
             if args["memory"] is not None:  # each device's updates as many as the longest's (repeated)
                 replay = (_rows(p, p.rng._key, salt, kept).movedim(1, 0), sizes[1:], roots[1:])
@@ -162,6 +170,7 @@ class CompiledTraining:
     def __call__(self, pairs: list[Pair]) -> None:
         """The learn of the step's pairs, one per device (its counts advanced here)."""
         numbers = torch.tensor([_numbers(pair.predictor) for pair in pairs], device=self.predictors.m.device)
+        _count_steps([pair.predictor for pair in pairs])
         with _checked(self.checked):
             stats = self.train([_device_args(pair) for pair in pairs], numbers)
         self.checked = torch.get_num_threads()
@@ -223,20 +232,31 @@ def _numbers(p: NeuralPredictor) -> list[int]:
     """What the graph needs of device ``p``'s counts this step: the statistics' count after the
     pair, the ring's slot for it and the pairs kept then, the hash of the replay draw's
     counter, Adam's steps before it (:meth:`AgentRNG.bits`' and ``torch.optim.Adam``'s Python
-    halves); each advanced here, as the eager learn advances it."""
+    halves); each advanced here, as the eager learn advances it, but Adam's (:func:`_count_steps`)."""
     states = [p.optimizer.state[param] for param in p.params.values()]
     if not states[0]:
         for param, state in zip(p.params.values(), states, strict=True):
             state.update(step=torch.tensor(0.0), exp_avg=torch.zeros_like(param))
             state["exp_avg_sq"] = torch.zeros_like(param)
     steps = int(states[0]["step"].item())
-    torch._foreach_add_([s["step"] for s in states], float(1 + (p.replay_updates if replays(p) else 0)))
     for moments in p.stats.values():
         moments.count += 1
     counter = p.rng._counter
     p.rng._counter += replays(p)
     replay = max(p.replay, 1)
     return [p.stats["y"].count, p.seen % replay, min(p.seen + 1, replay), _mix32_int(counter), steps]
+
+
+def _count_steps(predictors: list[NeuralPredictor]) -> None:
+    """Adam's step counts (one tensor per weight) advanced by the step's updates of each device,
+    one ``_foreach_add_`` for the devices of the same number of updates (one a device measured
+    about 2% of one agent's compiled step)."""
+    counts: dict[float, list[Tensor]] = {}
+    for p in predictors:
+        steps = [p.optimizer.state[param]["step"] for param in p.params.values()]
+        counts.setdefault(float(1 + (p.replay_updates if replays(p) else 0)), []).extend(steps)
+    for value, steps in counts.items():
+        torch._foreach_add_(steps, value)
 
 
 def _device_args(pair: Pair) -> dict:
@@ -249,11 +269,11 @@ def _device_args(pair: Pair) -> dict:
     # and the same tensor twice among the inputs would compile a second graph
     x = p._inputs[-1]
     return {
-        "x": pair.cache[1] if p.standardise else x,  # unstandardised, the cache's x is SM(t) too
         "value": (x[:, 0], pair.target),
         "state": pair.before,
         "memory": p.memory if p.replay > 0 else None,
         "moments": [getattr(p.stats[k], name) for k in ("x", "y") for name in ("mean", "m2")],
+        "std": p.stats["x"].std if p.inputs == "running" else None,  # read only then
         "params": list(p.params.values()),
         "avgs": [s["exp_avg"] for s in states],
         "squares": [s["exp_avg_sq"] for s in states],
@@ -270,7 +290,6 @@ def _placeholders(p: NeuralPredictor) -> dict:
     agents = p.agents
     params = [w.detach().clone().requires_grad_(w.requires_grad) for w in p.params.values()]
     return {
-        "x": torch.zeros(agents, 1, p.in_dim, device=p.device),
         "value": (
             torch.zeros(agents, p.in_dim, device=p.device),
             torch.zeros(agents, p.out_dim, device=p.device),
@@ -278,6 +297,7 @@ def _placeholders(p: NeuralPredictor) -> dict:
         "state": p.initial_state(agents),
         "memory": torch.zeros(agents, p.replay, _width(p), device=p.device) if p.replay > 0 else None,
         "moments": [torch.ones(agents, dim, device=p.device) for dim in (p.in_dim,) * 2 + (p.out_dim,) * 2],
+        "std": torch.ones(agents, p.in_dim, device=p.device) if p.inputs == "running" else None,
         "params": params,
         "avgs": [torch.zeros_like(w) for w in params],
         "squares": [torch.zeros_like(w) for w in params],

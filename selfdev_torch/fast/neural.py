@@ -49,13 +49,14 @@ from selfdev_torch.run import Simulation
 from selfdev_torch.types import State, Tensor
 
 if TYPE_CHECKING:
-    from selfdev_torch.fast.choice import CompiledChoice
+    from selfdev_torch.fast.choice import Ahead, CompiledChoice
     from selfdev_torch.fast.compiled import CompiledTraining
 
 Grads = list[Tensor]
 Weights = dict[str, Tensor]
 Pairs = tuple[Tensor, Tensor, State]  # standardised inputs (A, B, D_in), targets (A, B, D_out), states
 Observed = tuple[Tensor, Tensor, Tensor, Tensor | None]  # Motiv(t+1), the errors of Πs, Πmotiv, Πm
+Pending = tuple[Tensor, Tensor, State]  # Πm's pair of the step: SM(t-1), M(t), the state before them
 
 
 class FastNeuralSimulation(Simulation):
@@ -77,34 +78,42 @@ class FastNeuralSimulation(Simulation):
 
     def step(self) -> dict[str, Tensor]:
         with torch.no_grad():
-            command, expected, pending_m = self._act()
+            command, expected, pending_m, ahead = self._act()
             row = self._row(command, expected, torch.ones(self.agent.agents, device=self.agent.device))
             self.sensory, self.light = self.env.step(command)
-            self.motiv, self.error_s, self.error_motiv, error_m = self._observe(self.sensory, pending_m)
+            observed = self._observe(self.sensory, pending_m, ahead)
+            self.motiv, self.error_s, self.error_motiv, error_m = observed
         if error_m is not None:
             row["error_m"] = error_m
         return row
 
-    def _act(self) -> tuple[Tensor, Tensor, tuple | None]:
-        """:meth:`Agent.act` without Πm's learn, which is returned as a pair to learn later."""
+    def _act(self) -> tuple[Tensor, Tensor, Pending | None, Ahead | None]:
+        """:meth:`Agent.act` without Πm's learn, which is returned as a pair to learn later; with
+        ``compile=true``, also the devices' predictions of the step's pairs, made in the choice's
+        graph (:data:`selfdev_torch.fast.choice.Ahead`; ``None`` where the choice ran eagerly)."""
         a = self.agent
-        command, expected = choose(a) if self.choice is None else self.choice()
+        command, expected, ahead = (*choose(a), None) if self.choice is None else self.choice()
         pending = None if a.sm_previous is None else (a.sm_previous, command, a.states.m)
         a.sm = torch.cat([command, a.s], dim=-1)
-        return a.normalisation.motor_units(command), expected, pending
+        return a.normalisation.motor_units(command), expected, pending, ahead
 
-    def _observe(self, sensory: Tensor, pending_m: tuple | None) -> Observed:
-        """:meth:`Agent.observe` and Πm's pending learn, the three trained together (:func:`learn`)."""
+    def _observe(self, sensory: Tensor, pending_m: Pending | None, ahead: Ahead | None = None) -> Observed:
+        """:meth:`Agent.observe` and Πm's pending learn, the three trained together (:func:`learn`).
+        ``ahead``: the pairs' predictions (:meth:`_act`), used where the step's learn is the
+        training graph's (it makes the forward the gradient needs itself)."""
         a = self.agent
         pm, ps, pmotiv = a.predictors
+        if pending_m is None or self.training is None:  # the eager learn needs each pair's forward
+            ahead = None
+        m, s, motiv_ahead = [None] * 3 if ahead is None else ahead
         s_next = a.normalisation.sensory(sensory)
-        pair_s = Pair(ps, a.sm, s_next, a.states.s)
+        pair_s = Pair(ps, a.sm, s_next, a.states.s, s)
         error_s = pair_s.error()
         motiv = a.motivation.update(a.sm, s_next, error_s)
-        pair_motiv = Pair(pmotiv, a.sm, motiv, a.states.motiv)
+        pair_motiv = Pair(pmotiv, a.sm, motiv, a.states.motiv, motiv_ahead)
         pairs = [pair_s, pair_motiv]
         if pending_m is not None:
-            pairs.insert(0, Pair(pm, *pending_m))
+            pairs.insert(0, Pair(pm, *pending_m, m))
         error_m = pairs[0].error() if pending_m is not None else None
         error_motiv = pair_motiv.error()
         learn(pairs, self.training)
@@ -125,14 +134,20 @@ def choose(a: Agent) -> tuple[Tensor, Tensor]:
 
 
 class Pair:
-    """One device's pair ``x (A, D_in) → target (A, D_out)`` seen in ``state``, to be learned."""
+    """One device's pair ``x (A, D_in) → target (A, D_out)`` seen in ``state``, to be learned;
+    ``ahead``: the device's prediction of it and its state after it, made already (the
+    compiled choice's), else the forward is made here (and kept for the eager learn)."""
 
-    def __init__(self, predictor: NeuralPredictor, x: Tensor, target: Tensor, state: State) -> None:
+    def __init__(
+        self, predictor: NeuralPredictor, x: Tensor, target: Tensor, state: State, ahead: tuple | None = None
+    ) -> None:
         self.predictor, self.x, self.target, self.before = predictor, x, target, state
         self.params = list(predictor.params.values())
-        # the network on x from the state it was seen in, before any update (the eager learn's)
-        self.cache = forward(predictor, _inputs(predictor, x[:, None]), state)
-        self.state = None if isinstance(predictor, MLP) else detach_state(squeeze_state(self.cache[-1]))
+        self.ahead = ahead
+        if ahead is None:  # the network on x from the state it was seen in, before any update
+            self.cache = forward(predictor, _inputs(predictor, x[:, None]), state)
+        after = ahead[1] if ahead is not None else squeeze_state(self.cache[-1])
+        self.state = None if isinstance(predictor, MLP) else detach_state(after)
 
     def refresh(self) -> None:
         """``context: refreshed``: the state handed on, computed again with the updated weights."""
@@ -141,7 +156,10 @@ class Pair:
 
     def error(self) -> Tensor:
         """The error of the prediction before the update (the eager learn's), warm-up ties included."""
-        p, y = self.predictor, self.cache[0]
+        p = self.predictor
+        if self.ahead is not None:
+            return mean_abs_error(self.ahead[0][:, 0], self.target)
+        y = self.cache[0]
         prediction = p._tied(y) if p.seen < p.warmup else p._unscale(y)
         return mean_abs_error(prediction[:, 0], self.target)
 
