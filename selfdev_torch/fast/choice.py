@@ -6,8 +6,12 @@ agent's own code, so the graph is :meth:`Actuation.act` itself. What changes fro
 in Python becomes tensors, so one graph serves the run: the devices' warm-up ties (from the
 pairs each has seen), whether there is an ``SM(t−1)`` to advance over, and the actuation
 stream's draws, made in the graph from its key and the hashes of its counters
-(:func:`selfdev_torch.rng.draw_bits`: the numbers :meth:`AgentRNG.uniform` gives). The warm-up's
-mirrored moves (one candidate) run eagerly. Compiled as :mod:`selfdev_torch.fast.compiled`'s
+(:func:`selfdev_torch.rng.draw_bits`: the numbers :meth:`AgentRNG.uniform` gives). After the
+choice, the graph also makes each device's prediction of the pair it learns at the end of the
+step, before its update (:data:`Ahead`; their errors are eq 4's ε and the rows' errors):
+Πm's of ``M(t)`` is its advance over ``SM(t−1)``, Πs's and Πmotiv's read ``SM(t)``, and the
+weights and statistics they read change only in the learn. The warm-up's mirrored moves (one
+candidate) run eagerly. Compiled as :mod:`selfdev_torch.fast.compiled`'s
 graphs are (``fullgraph``, shapes fixed, the guards skipped after the first call).
 """
 

@@ -1,13 +1,15 @@
 """``compile=true`` for the neural step: its two pure tensor parts under ``torch.compile``.
 
 - :class:`selfdev_torch.fast.choice.CompiledChoice`: the choice of ``M(t)`` (generation,
-  clipping, the anticipation over candidates × horizon of eq 15, selection) as one graph.
+  clipping, the anticipation over candidates × horizon of eq 15, selection) as one graph, with
+  each device's prediction of the step's pair, whose error the motivation reads (eq 4).
 - :class:`CompiledTraining`: the three devices' learn of a step (eq 12-14, bptt = 1) as
   one graph: the standardisation statistics and the replay ring, the online updates, then the
   ``replay_updates`` replay updates as a loop in the graph (``scan``); each update a forward,
   the hand gradient of :mod:`selfdev_torch.fast.neural` and one Adam(W) update, the devices in
   lockstep. Its arguments are explicit tensors, so a first call on placeholders compiles it in
-  the first step (``compile_s``), before Πm has its first pair.
+  the first step (``compile_s``), before Πm has its first pair. Its wrapper (the loop, the
+  buffers' allocations) is C++ (:data:`TRAINING_OPTIONS`).
 
 Both are compiled with ``fullgraph=True`` (a graph break is an error) and ``dynamic=False``:
 the shapes are those of the run, fixed from its first step. The fused kernels round
