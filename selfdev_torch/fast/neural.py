@@ -72,10 +72,9 @@ class FastNeuralSimulation(Simulation):
             from selfdev_torch.fast.choice import CompiledChoice
             from selfdev_torch.fast.compiled import CompiledTraining
 
-            # one thread: the graphs are compiled for a thread count (the tuner's trial of another
-            # compiled them again inside the timed steps), their kernels may split a sum over the
-            # threads (a 2-agent run at 1 and 2 threads differed by 1e-5 within 60 steps: the
-            # numbers would follow the tuner's timing), and 2 measured slower there (docs/speed.md)
+            # one thread: the graphs are compiled for a thread count (a trial of another compiled
+            # them again inside the timed steps), their kernels may split a sum over threads (2
+            # agents at 1 and 2 threads differed by 1e-5 within 60 steps), and 2 measured slower
             self.step_kind, self.most_threads = "compiled", 1
             self.choice = CompiledChoice(agent)
             self.training = CompiledTraining(agent.predictors)
