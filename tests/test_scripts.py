@@ -1,12 +1,15 @@
-"""scripts/evaluate_predictors.py and scripts/compare_predictors.py end to end, in subprocesses,
-on tiny budgets: well-formed outputs, reproducible scores, a replay that reconstructs the
-recorded stream exactly, --from-runs and --multirun agreeing with in-process runs, and --help.
+"""scripts/evaluate_predictors.py and scripts/compare_predictors.py end to end, in subprocesses
+and through their ``main`` here, on tiny budgets: well-formed outputs, reproducible scores, a
+replay that reconstructs the recorded stream exactly, --from-runs and --multirun agreeing with
+in-process runs, and --help.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib.util
+import io
 import json
 import os
 import subprocess
@@ -16,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from selfdev_torch import comparison, comparison_report, stats
 
@@ -45,6 +49,18 @@ DEVICES = ("m", "s", "motiv")
 def script(name: str, *args, cwd: Path) -> subprocess.CompletedProcess:
     command = [sys.executable, str(SCRIPTS / f"{name}.py"), *map(str, args)]
     return subprocess.run(command, cwd=cwd, env=ENV, capture_output=True, text=True, timeout=300)
+
+
+def here(module, args: list, cwd: Path) -> str:
+    """A script's ``main(args)`` in this process, from ``cwd``, ending well; its stdout."""
+    threads = torch.get_num_threads()
+    with contextlib.chdir(cwd), contextlib.redirect_stdout(io.StringIO()) as stdout:
+        try:
+            module.main([str(a) for a in args])
+        except SystemExit as exit_:
+            assert exit_.code in (None, 0), exit_.code
+    torch.set_num_threads(threads)
+    return stdout.getvalue()
 
 
 def ok(result: subprocess.CompletedProcess) -> subprocess.CompletedProcess:
@@ -79,8 +95,9 @@ def compared(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("compare") / "cmp"
     args = ["--predictors", *PREDICTORS, "--experiments", *EXPERIMENTS]
     args += ["--seeds", SEEDS, "--seed", 3, "--steps", STEPS, "--out", out]
-    result = ok(script("compare_predictors", *args, cwd=out.parent))
-    assert "| experiment | predictor | device |" in result.stdout
+    stdout = here(compare_predictors, args, cwd=out.parent)
+    assert "| experiment | predictor | device |" in stdout
+    assert sorted(p.name for p in out.parent.iterdir()) == ["cmp"]  # nothing beside --out
     return out
 
 
@@ -167,14 +184,15 @@ def test_multirun_equals_the_population_run(compared):
 
 @pytest.fixture(scope="module")
 def evaluated(compared) -> tuple[Path, Path]:
-    """The familiarity runs (prototype and elman) replayed twice, side by side."""
+    """The familiarity runs (prototype and elman) replayed twice, side by side: by the script in a
+    subprocess and by its ``main`` here (one torch import less)."""
     args = [compared / "runs" / "familiarity", "--predictors", *PREDICTORS, "last_value:", "--out"]
     outs = [compared.parent / "eval1", compared.parent / "eval2"]
-    with ThreadPoolExecutor(2) as pool:
-        results = list(pool.map(lambda o: script("evaluate_predictors", *args, o, cwd=compared.parent), outs))
-    for result in results:
-        ok(result)
-        assert "| run | predictor | device |" in result.stdout
+    with ThreadPoolExecutor(1) as pool:
+        result = pool.submit(script, "evaluate_predictors", *args, outs[0], cwd=compared.parent)
+        stdout = here(evaluate_predictors, [*args, outs[1]], cwd=compared.parent)
+        for text in (ok(result.result()).stdout, stdout):
+            assert "| run | predictor | device |" in text
     return outs[0], outs[1]
 
 
