@@ -20,7 +20,7 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from selfdev_torch import outputs
+from selfdev_torch import cli, outputs
 from selfdev_torch.run import build, run
 from selfdev_torch.types import TRAJECTORY_KEYS
 
@@ -211,7 +211,9 @@ def app(args: list[str], cwd: Path, how: str = "module") -> subprocess.Completed
     return subprocess.run(command, cwd=cwd, env=ENV, capture_output=True, text=True, timeout=120)
 
 
-@pytest.mark.parametrize("how", sorted(APPS))
+# each entry point starts once in the default run (a run through one, --help through the other);
+# the other pairing, which starts the same two entry points again, in the slow run
+@pytest.mark.parametrize("how", ["module", pytest.param("script", marks=pytest.mark.slow)])
 def test_app_runs(how, tmp_path):
     result = app(["steps=5", "agents=2", f"hydra.run.dir={tmp_path / 'run'}"], tmp_path, how)
     assert result.returncode == 0, result.stderr
@@ -223,7 +225,7 @@ def test_app_runs(how, tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["run"]
 
 
-@pytest.mark.parametrize("how", sorted(APPS))
+@pytest.mark.parametrize("how", ["script", pytest.param("module", marks=pytest.mark.slow)])
 def test_app_help(how, tmp_path):
     result = app(["--help"], tmp_path, how)
     assert result.returncode == 0, result.stderr
@@ -232,7 +234,9 @@ def test_app_help(how, tmp_path):
 
 
 # each bad command line → the key its error line must name. One of each kind of error runs in
-# the default run (a subprocess each, ~3 s of importing torch); the rest in the slow run.
+# the default run, the first in a subprocess (the exit status and stderr a user meets), the others
+# through cli.main here (the console script's own function; a subprocess is ~3 s of importing
+# torch); the rest in the slow run, in subprocesses.
 BAD = {
     "foo=1": "foo",
     "predictor=nope": "predictor",
@@ -264,11 +268,6 @@ def bad_runs(cases: dict[str, str], tmp_path_factory) -> dict[str, tuple[subproc
 
 
 @pytest.fixture(scope="module")
-def bad_fast(tmp_path_factory):
-    return bad_runs(BAD, tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
 def bad_slow(tmp_path_factory):
     return bad_runs(BAD_SLOW, tmp_path_factory)
 
@@ -282,9 +281,22 @@ def check_refused(result: subprocess.CompletedProcess, cwd: Path, key: str) -> N
     assert not list(cwd.iterdir())
 
 
+def refused_here(args: list[str], cwd: Path, monkeypatch, capsys) -> subprocess.CompletedProcess:
+    """``selfdev-run args`` as cli.main in this process, from ``cwd``, refusing with SystemExit."""
+    monkeypatch.chdir(cwd)
+    monkeypatch.setattr(sys, "argv", ["selfdev-run"])
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(args)
+    return subprocess.CompletedProcess(args, exit_.value.code, "", capsys.readouterr().err)
+
+
 @pytest.mark.parametrize("case", [pytest.param(c, marks=NO_CUDA) if c == "device=cuda" else c for c in BAD])
-def test_bad_input_is_one_line_and_no_files(case, bad_fast):
-    check_refused(*bad_fast[case], BAD[case])
+def test_bad_input_is_one_line_and_no_files(case, tmp_path, monkeypatch, capsys):
+    if case == next(iter(BAD)):
+        result = app(case.split(), tmp_path)
+    else:
+        result = refused_here(case.split(), tmp_path, monkeypatch, capsys)
+    check_refused(result, tmp_path, BAD[case])
 
 
 @pytest.mark.slow
