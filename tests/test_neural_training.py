@@ -7,6 +7,7 @@ test_predictors_more.py (the ``*-trained`` cases).
 from __future__ import annotations
 
 import copy
+import importlib.util
 import json
 import subprocess
 import sys
@@ -199,7 +200,7 @@ def test_during_warmup_every_candidate_ties():
     assert np.ptp(record.true, axis=-1).min() > 0.0
 
 
-def test_diagnose_script_writes_figure_arrays_and_summary(tmp_path):
+def test_diagnose_script_writes_figure_arrays_and_summary(tmp_path, capsys, one_thread):
     script = Path(__file__).resolve().parent.parent / "scripts" / "diagnose_actuation.py"
     out = tmp_path / "out"
     args = ["experiment=light_stability", "agents=2", "seed=43", "--steps", "20", "--every", "10"]
@@ -211,12 +212,13 @@ def test_diagnose_script_writes_figure_arrays_and_summary(tmp_path):
         assert arrays["regret_driver"].shape == (2, 2)
     summary = json.loads((out / "summary.json").read_text())
     assert len(summary["driver"]["mean_regret"]) == 2
-    bad = subprocess.run(
-        [sys.executable, script, "actuation.horizon=0", "--out", tmp_path / "bad"],
-        capture_output=True,
-        text=True,
-    )
-    assert bad.returncode == 2 and len(bad.stderr.splitlines()) == 1 and "actuation.horizon" in bad.stderr
+    # a bad value through the script's main here (the run above was the script as a process)
+    spec = importlib.util.spec_from_file_location("diagnose_actuation", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main(["actuation.horizon=0", "--out", str(tmp_path / "bad")]) == 2
+    stderr = capsys.readouterr().err
+    assert len(stderr.splitlines()) == 1 and "actuation.horizon" in stderr
     assert not (tmp_path / "bad").exists()
 
 
