@@ -4,6 +4,7 @@ end to end on a tiny budget: well-formed PNGs, measurements.json, and the figure
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -227,6 +228,22 @@ def run_script(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return result
 
 
+def script_here(*args: str, capsys) -> subprocess.CompletedProcess:
+    """The script's ``main(args)`` in this process (its replots import nothing new): a process's
+    status and output; ``SystemExit("message")`` as Python's exit, status 1 and the message."""
+    spec = importlib.util.spec_from_file_location("plot_figures", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    try:
+        status = module.main(list(args))
+    except SystemExit as exit_:
+        status = exit_.code
+    out, err = capsys.readouterr()
+    if isinstance(status, str):
+        status, err = 1, err + status + "\n"
+    return subprocess.CompletedProcess(args, status, out, err)
+
+
 def check_png(path: Path) -> None:
     from matplotlib.image import imread
 
@@ -287,11 +304,15 @@ def test_measurements_json(tiny):
     assert len(data["figures"]["fig13"]["true"]) >= 1
 
 
-def test_script_replots_run_folders_identically(tiny, tmp_path):
+def test_script_replots_run_folders_identically(tiny, tmp_path, capsys, monkeypatch):
     """--runs on the folders the first call made: the same measurements, no new runs."""
     out, _ = tiny
+    monkeypatch.chdir(tmp_path)
     runs = [str(out / "runs" / name) for name in ("light_stability", "aibo")]
-    run_script("--runs", *runs, "--out", str(tmp_path), "--no-tensorboard", cwd=tmp_path)
+    assert (
+        script_here("--runs", *runs, "--out", str(tmp_path), "--no-tensorboard", capsys=capsys).returncode
+        == 0
+    )
     first = json.loads((out / "measurements.json").read_text())
     again = json.loads((tmp_path / "measurements.json").read_text())
     assert again["claims"] == first["claims"] and again["figures"] == first["figures"]
@@ -299,7 +320,10 @@ def test_script_replots_run_folders_identically(tiny, tmp_path):
         check_png(tmp_path / f"{key}.png")
     assert not (tmp_path / "runs").exists()
     # one preset replotted, given twice: a warning, and measurements.json keeps the other's entries
-    result = run_script("--runs", runs[0], runs[0], "--out", str(tmp_path), "--no-tensorboard", cwd=tmp_path)
+    result = script_here(
+        "--runs", runs[0], runs[0], "--out", str(tmp_path), "--no-tensorboard", capsys=capsys
+    )
+    assert result.returncode == 0, result.stderr
     assert "are both light_stability runs; plotting only" in result.stderr
     assert result.stdout.count("fig08.png") == 1
     merged = json.loads((tmp_path / "measurements.json").read_text())
@@ -307,12 +331,6 @@ def test_script_replots_run_folders_identically(tiny, tmp_path):
     assert merged["runs"]["aibo"]["command"] == again["runs"]["aibo"]["command"] != merged["command"]
 
 
-def test_script_refuses_a_folder_that_is_not_a_run(tmp_path):
-    result = subprocess.run(
-        [sys.executable, str(SCRIPT), "--runs", str(tmp_path), "--out", str(tmp_path / "out")],
-        env=ENV,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+def test_script_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
+    result = script_here("--runs", str(tmp_path), "--out", str(tmp_path / "out"), capsys=capsys)
     assert result.returncode != 0 and "has no .hydra/config.yaml: not a run folder" in result.stderr
