@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -70,17 +71,15 @@ def test_script_writes_the_report(tmp_path):
     assert again.returncode == 0 and (out / "curiosity.md").read_text() == text
 
 
-def test_script_refuses_bad_sizes(tmp_path):
-    command = [
-        sys.executable,
-        str(ROOT / "scripts" / "curiosity.py"),
-        "--agents",
-        "1",
-        "--out",
-        str(tmp_path),
-    ]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=120)
-    assert result.returncode == 2 and "--agents must be >= 2" in result.stderr
+def test_script_refuses_bad_sizes(tmp_path, capsys, monkeypatch):
+    """Through the script's main here (its end-to-end run in a subprocess is the slow test above)."""
+    monkeypatch.chdir(tmp_path)
+    spec = importlib.util.spec_from_file_location("curiosity_script", ROOT / "scripts" / "curiosity.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    with pytest.raises(SystemExit) as exit_:
+        script.main(["--agents", "1", "--out", str(tmp_path)])
+    assert exit_.value.code == 2 and "--agents must be >= 2" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
 
 
