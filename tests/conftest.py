@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -48,3 +50,30 @@ def one_thread():
 def one_thread_module():
     """``one_thread`` for a whole module (its module-scoped fixtures run on one thread too)."""
     yield from _single_thread()
+
+
+@pytest.fixture
+def app_here(monkeypatch, capsys) -> Callable[[list[str], Path], subprocess.CompletedProcess]:
+    """``app_here(args, cwd)``: ``selfdev-run args`` as the console script's function (cli.main) in
+    this process, from ``cwd``; its exit status, stdout and stderr as a subprocess's. A subprocess
+    costs ~3 s of importing torch: tests keep one where the process itself is the point."""
+    from selfdev_torch import cli
+
+    threads = torch.get_num_threads()
+
+    def call(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+        monkeypatch.chdir(cwd)
+        monkeypatch.setattr(sys, "argv", ["selfdev-run"])
+        capsys.readouterr()
+        status: int | str | None = 0
+        try:
+            cli.main(list(args))
+        except SystemExit as exit_:
+            status = exit_.code
+        out, err = capsys.readouterr()
+        if isinstance(status, str):  # SystemExit("message"): Python prints it and exits 1
+            status, err = 1, err + status + "\n"
+        return subprocess.CompletedProcess(args, status or 0, out, err)
+
+    yield call
+    torch.set_num_threads(threads)

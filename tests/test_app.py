@@ -20,7 +20,7 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from selfdev_torch import cli, outputs
+from selfdev_torch import outputs
 from selfdev_torch.run import build, run
 from selfdev_torch.types import TRAJECTORY_KEYS
 
@@ -281,21 +281,9 @@ def check_refused(result: subprocess.CompletedProcess, cwd: Path, key: str) -> N
     assert not list(cwd.iterdir())
 
 
-def refused_here(args: list[str], cwd: Path, monkeypatch, capsys) -> subprocess.CompletedProcess:
-    """``selfdev-run args`` as cli.main in this process, from ``cwd``, refusing with SystemExit."""
-    monkeypatch.chdir(cwd)
-    monkeypatch.setattr(sys, "argv", ["selfdev-run"])
-    with pytest.raises(SystemExit) as exit_:
-        cli.main(args)
-    return subprocess.CompletedProcess(args, exit_.value.code, "", capsys.readouterr().err)
-
-
 @pytest.mark.parametrize("case", [pytest.param(c, marks=NO_CUDA) if c == "device=cuda" else c for c in BAD])
-def test_bad_input_is_one_line_and_no_files(case, tmp_path, monkeypatch, capsys):
-    if case == next(iter(BAD)):
-        result = app(case.split(), tmp_path)
-    else:
-        result = refused_here(case.split(), tmp_path, monkeypatch, capsys)
+def test_bad_input_is_one_line_and_no_files(case, tmp_path, app_here):
+    result = (app if case == next(iter(BAD)) else app_here)(case.split(), tmp_path)
     check_refused(result, tmp_path, BAD[case])
 
 

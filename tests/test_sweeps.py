@@ -74,10 +74,10 @@ def check_run_folder(folder: Path, agents: int, steps: int, hydra: bool = True) 
     "launcher",
     ["basic", *(pytest.param(launcher, marks=pytest.mark.slow) for launcher in ("joblib", "submitit_local"))],
 )
-def test_multirun_writes_complete_run_folders(launcher, tmp_path):
+def test_multirun_writes_complete_run_folders(launcher, tmp_path, app_here):
     sweep = tmp_path / "sweep"
     args = ["-m", "seed=0,1", f"steps={STEPS}", "agents=1", f"hydra/launcher={launcher}"]
-    result = app([*args, f"hydra.sweep.dir={sweep}"], tmp_path)
+    result = (app if launcher != "basic" else app_here)([*args, f"hydra.sweep.dir={sweep}"], tmp_path)
     assert result.returncode == 0, result.stderr
     assert f"sweep outputs: {sweep}" in result.stdout
     assert [p.name for p in tmp_path.iterdir()] == ["sweep"]  # nothing written beside it
@@ -89,12 +89,12 @@ def test_multirun_writes_complete_run_folders(launcher, tmp_path):
 
 
 @pytest.mark.parametrize("launcher", ["basic", pytest.param("joblib", marks=pytest.mark.slow)])
-def test_failed_job_lets_the_others_run(launcher, tmp_path):
+def test_failed_job_lets_the_others_run(launcher, tmp_path, app_here):
     """A NaN in one job (with joblib, in another process): one line, exit status 3."""
     sweep = tmp_path / "sweep"
     args = ["-m", "predictor=elman", "predictor.lr=1e30,1e-3", "predictor.warmup=0", f"steps={STEPS}"]
     args.append(f"hydra/launcher={launcher}")
-    result = app([*args, f"hydra.sweep.dir={sweep}"], tmp_path)
+    result = (app if launcher != "basic" else app_here)([*args, f"hydra.sweep.dir={sweep}"], tmp_path)
     assert result.returncode == 3, result.stderr
     lines = result.stderr.splitlines()
     assert len(lines) == 1 and "non-finite" in lines[0] and "step" in lines[0], result.stderr
@@ -132,8 +132,8 @@ SLURM = [
 ]
 
 
-def test_slurm_launcher_composes(tmp_path):
-    result = app([*SLURM, "--cfg", "hydra", "--package", "hydra.launcher"], tmp_path)
+def test_slurm_launcher_composes(tmp_path, app_here):
+    result = app_here([*SLURM, "--cfg", "hydra", "--package", "hydra.launcher"], tmp_path)
     assert result.returncode == 0, result.stderr
     for line in ("partition: gpu", "timeout_min: 90", "cpus_per_task: 4", "SlurmLauncher"):
         assert line in result.stdout, result.stdout
