@@ -1,6 +1,7 @@
-"""Fault injection, as a user meets faults: the app in a subprocess is killed (SIGKILL), stopped
-(SIGINT, SIGTERM), loses its folder's write access, meets a NaN, is pointed at a folder already
-in use, or asked for more memory than there is. No computed step is ever lost, a resumed run
+"""Fault injection, as a user meets faults: the app in a subprocess is killed (SIGKILL) or stopped
+(SIGINT, SIGTERM); run through cli.main here (the console script's function) it loses its
+folder's write access (in a subprocess too, in the slow run), meets a NaN, is pointed at a
+folder already in use, or asked for more memory than there is. No computed step is ever lost, a resumed run
 is bit-identical to an uninterrupted one, and every refusal is one line.
 """
 
@@ -52,10 +53,6 @@ KILLED = {
 def start(args: list[str], cwd: Path) -> subprocess.Popen:
     pipe = subprocess.PIPE
     return subprocess.Popen([*APP, *args], cwd=cwd, env=ENV, stdout=pipe, stderr=pipe, text=True)
-
-
-def app(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([*APP, *args], cwd=cwd, env=ENV, capture_output=True, text=True, timeout=120)
 
 
 def stop_at_checkpoint(process: subprocess.Popen, folder: Path, signum: int) -> tuple[str, str]:
@@ -183,12 +180,21 @@ cli.main(sys.argv[3:])
 """
 
 
-def test_unwritable_folder_during_the_run_rescues_the_steps(tmp_path):
-    folder = tmp_path / "run"
-    args = [str(folder), "always", *SMALL, "steps=100", "checkpoint.every=0", f"hydra.run.dir={folder}"]
-    result = subprocess.run(
-        [sys.executable, "-c", UNWRITABLE, *args], cwd=tmp_path, env=ENV, capture_output=True, text=True
-    )
+def test_unwritable_folder_during_the_run_rescues_the_steps(tmp_path, app_here, monkeypatch):
+    """In this process, with UNWRITABLE's os.replace (its "always"); the slow test below runs the
+    app in a subprocess with it."""
+    folder, real, count = tmp_path / "run", os.replace, [0]
+
+    def replace(src, dst, *args, **kwargs):
+        if str(dst).startswith(str(folder)):
+            count[0] += 1
+            if count[0] >= 4:
+                raise PermissionError(13, "Permission denied", str(dst))
+        return real(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(os, "replace", replace)
+    result = app_here([*SMALL, "steps=100", "checkpoint.every=0", f"hydra.run.dir={folder}"], tmp_path)
+    monkeypatch.setattr(os, "replace", real)
     assert result.returncode == cli.EXIT_OUTPUT, result.stderr
     line = single_line(result.stderr)
     assert f"cannot write {folder}" in line and "Permission denied" in line
@@ -199,12 +205,12 @@ def test_unwritable_folder_during_the_run_rescues_the_steps(tmp_path):
     assert_identical(saved, {key: array[:, :40] for key, array in reference.items()})
 
 
-def test_nan_mid_run_keeps_every_agents_steps_before_it(tmp_path):
+def test_nan_mid_run_keeps_every_agents_steps_before_it(tmp_path, app_here):
     folder = tmp_path / "run"
     plain = ["predictor.standardise=false", "predictor.replay=0", "predictor.warmup=0"]  # the paper's
     sgd = "predictor.optimizer={_target_:torch.optim.SGD,_partial_:true,lr:3}"  # training, diverging
     args = ["predictor=elman", *plain, sgd, "steps=300", *SMALL, f"hydra.run.dir={folder}"]
-    result = app(args, tmp_path)
+    result = app_here(args, tmp_path)
     assert result.returncode == cli.EXIT_NONFINITE, result.stderr
     line = single_line(result.stderr)
     step = int(line.split(" at step ")[1].split(",")[0])
