@@ -24,7 +24,7 @@ import torch
 
 from selfdev_torch import planners
 from selfdev_torch.config import compose_config
-from selfdev_torch.outputs import save_json, write_atomic
+from selfdev_torch.outputs import machine, save_json, write_atomic
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -76,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         + f": {cem.candidates * cem.iterations} anticipations a step",
         "device": "cpu, 1 thread",
         "machine": f"{platform.machine()} ({os.cpu_count()} cores), torch {torch.__version__}",
+        **machine(),
     }
     return write(args.out, meta, results)
 

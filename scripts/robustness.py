@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 from selfdev_torch import landscape, robustness, robustness_report
-from selfdev_torch.outputs import save_json
+from selfdev_torch.outputs import machine, save_json
 
 EXPLAIN_FALLBACK = ("predictability", 0)  # explained when no light_stability agent lost the light
 
@@ -62,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         "agents": args.agents,
         "seed": args.seed,
         "baseline_label": " ".join(baseline_overrides),
+        **machine(),
     }
     return _write(args.out, meta, results, baseline)
 

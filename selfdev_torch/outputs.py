@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import tempfile
 import zipfile
 from collections.abc import Sequence
@@ -354,3 +355,21 @@ def write_bytes(path: Path, data: bytes) -> None:
     """``data`` into ``path`` atomically, its folder made if needed."""
     path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, lambda f: f.write(data))
+
+
+def machine() -> dict[str, str]:
+    """The CPU model and torch version a report is computed on, for its ``meta``: the slow tests
+    reproduce a report's counts exactly on the same CPU and torch, within a margin elsewhere
+    (another CPU's vector kernels round near-ties apart)."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return {"cpu": cpu, "torch": torch.__version__}
+
+
+def same_machine(meta: dict[str, Any]) -> bool:
+    """Whether ``meta`` (a report's) was written on this machine's CPU model and torch version."""
+    return all(meta.get(key) == value for key, value in machine().items())

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from selfdev_torch import planners
+from selfdev_torch.outputs import machine, same_machine
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "scripts" / "compare_planners.py"
@@ -49,6 +50,7 @@ def test_the_script_writes_the_report_and_redraws_it(tmp_path):
     done = script(*args, "--out", str(out), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     report = json.loads((out / "planners.json").read_text())
+    assert {key: report["meta"][key] for key in ("cpu", "torch")} == machine()  # where it was run
     result = report["results"]["head_stability"]
     assert set(result) == {"grid", "cem"}
     for planner in result.values():
@@ -106,10 +108,16 @@ def test_docs_planners_json_reproduces(preset):
     meta, expected = report["meta"], report["results"][preset]
     for planner, want in expected.items():
         got = planners.run(preset, planner, want["steps"], meta["agents"], meta["seed"], meta["every"])
-        # exact on the CPU that wrote the file; on another, float rounding moves near-ties
-        # (an AVX2 AMD EPYC: head_stability's grid moves exact and its probe shares one probe
-        # apart, CEM's moves 0.005 apart; predictability's counts moved), so counts within
-        # MARGIN agents, shares and scores within 0.05
+        if same_machine(meta):  # the CPU and torch that wrote the file (its meta says which)
+            assert got["checks"] == want["checks"], planner
+            assert got["claims"] == want["claims"], planner
+            assert _flat(got["moves"]) == pytest.approx(_flat(want["moves"])), planner
+            assert _flat(got["scores"]) == pytest.approx(_flat(want["scores"]), rel=1e-5, abs=1e-7), planner
+            continue
+        # on another, float rounding moves near-ties (an AVX2 AMD EPYC: head_stability's grid
+        # moves exact and its probe shares one probe apart, CEM's moves 0.005 apart;
+        # predictability's counts moved), so counts within MARGIN agents, shares and scores
+        # within 0.05
         for group in ("checks", "claims"):
             for key, check in want[group].items():
                 assert abs(got[group][key]["passed"] - check["passed"]) <= MARGIN, (planner, key)

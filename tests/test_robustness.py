@@ -11,6 +11,7 @@ import pytest
 
 from selfdev_torch import robustness
 from selfdev_torch.analysis import Scene
+from selfdev_torch.outputs import machine, same_machine
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENE = Scene((-90.0, 90.0), (-45.0, 45.0), (0.0, 0.0), None, 100)
@@ -71,6 +72,15 @@ def test_a_short_population_run_is_evaluated_for_every_preset():
         assert all(0 <= c["passed"] <= 2 for c in result["checks"].values())
 
 
+def test_a_report_compares_exactly_only_on_the_machine_that_wrote_it():
+    here = machine()
+    assert here["cpu"] and here["torch"]
+    assert same_machine({"agents": 32, **here})
+    assert not same_machine({**here, "cpu": here["cpu"] + " (another)"})
+    assert not same_machine({**here, "torch": "0.0"})
+    assert not same_machine({"agents": 32})  # a file from before the meta recorded the machine
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(robustness.PRESETS))
 def test_report_verdicts(name):
@@ -80,11 +90,16 @@ def test_report_verdicts(name):
     steps = robustness.PRESETS[name]
     t, scene = robustness.run_population(name, steps, meta["agents"], meta["seed"])
     result = robustness.evaluate(name, t, scene).as_dict()
+    # exact on the CPU and torch that wrote the file (its meta says which); on another, float
+    # rounding moves near-ties and an agent's run can then part (an AVX2 AMD EPYC: predictability
+    # both_sides 28 for 29 of 32), so within 3 agents
+    exact = same_machine(meta)
     for key, check in expected["checks"].items():
         measured = result["checks"][key]
-        # exact on the CPU that wrote the file; on another, float rounding moves near-ties and an
-        # agent's run can then part (an AVX2 AMD EPYC: predictability both_sides 28 for 29 of 32)
-        assert abs(measured["passed"] - check["passed"]) <= 3, key
+        if exact:
+            assert (measured["passed"], measured["holds"]) == (check["passed"], check["holds"]), key
+        else:
+            assert abs(measured["passed"] - check["passed"]) <= 3, key
 
 
 def test_landscape_reproduces_the_agents_own_anticipation_and_outcome():
