@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import subprocess
 import sys
 from collections.abc import Callable
@@ -15,13 +16,42 @@ from omegaconf import DictConfig
 CONF = Path(__file__).resolve().parent.parent / "conf"
 
 
+_COMPOSED: dict[tuple, DictConfig] = {}
+
+
+def composed(real: Callable, conf: str, name: str, overrides, with_hydra: bool = False) -> DictConfig:
+    """``real(name, overrides)``'s config, composed once a session for each folder ``conf`` and
+    command line (Hydra takes ~0.3 s a compose, and many tests compose one command line again, e.g.
+    an eager and a fast run of it); a copy each call. A failing compose raises each time."""
+    key = (conf, name, tuple(overrides or ()), with_hydra)
+    if key not in _COMPOSED:
+        _COMPOSED[key] = real(name, overrides=list(key[2]), return_hydra_config=with_hydra)
+    return copy.deepcopy(_COMPOSED[key])
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compose_once():
+    """The package's ``compose_config`` through ``composed`` too: its own checks and error
+    messages run each call, Hydra's compose once per command line."""
+    from selfdev_torch import config
+
+    real = config.compose
+
+    def once(config_name=None, overrides=None, return_hydra_config=False):
+        return composed(real, str(config.CONF), config_name, overrides, return_hydra_config)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(config, "compose", once)
+        yield
+
+
 def compose_config(*overrides: str, steps: int = 20, agents: int = 2) -> DictConfig:
     """The config of ``conf/`` with command-line ``overrides``, shrunk to ``steps`` and ``agents``.
 
     The sizes are set after composing, so they win over any experiment preset.
     """
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose("config", overrides=list(overrides))
+        cfg = composed(compose, str(CONF), "config", overrides)
     cfg.steps, cfg.agents = steps, agents
     return cfg
 
