@@ -25,7 +25,7 @@ from torch.utils._pytree import tree_map
 
 from selfdev_torch.actuation import GridCandidates, RandomCandidates
 from selfdev_torch.agent import Agent
-from selfdev_torch.fast.compiled import _checked, _compile
+from selfdev_torch.fast.compiled import _compile
 from selfdev_torch.fast.neural import choose
 from selfdev_torch.predictors.base import Devices, squeeze_state
 from selfdev_torch.predictors.neural import NeuralPredictor
@@ -35,6 +35,7 @@ from selfdev_torch.types import State, Tensor
 # the choice's kernels unvectorised: vectorised, their rounding depended on the population size
 # (agent 1 of 3 got a reward 1 ulp from its run alone's, at step 25 of the test); one agent's
 # compiled step measured as fast either way (549 and 550 against 538 and 436 steps/s)
+# (its wrapper in C++, as the training graph's, measured 0.88x in one process beside main's code)
 SCALAR = {"cpp.simdlen": 1}
 # each device's prediction of its pair of the step before its update (A, 1, D_out) and its
 # state after it (A, H): Πm's of M(t) from SM(t-1) (its advance), Πs's and Πmotiv's from SM(t)
@@ -88,7 +89,7 @@ class CompiledChoice:
         if isinstance(generator, GridCandidates):  # moved once, here: the graph then reads it
             generator.grid = generator.grid.to(agent.device)
         self.compiled = _compile(self._choose, agent.device, **SCALAR)
-        self.checked = 0  # the threads of its call with its guards (compiled._checked)
+        self.checked = 0  # the threads of its call with its guards (compiled._checked, stance)
 
     def __call__(self) -> tuple[Tensor, Tensor, Ahead | None]:
         a = self.agent
@@ -98,7 +99,7 @@ class CompiledChoice:
         previous = a.sm if first else a.sm_previous  # read only when there is one
         seen = torch.tensor([p.seen for p in a.predictors] + [a.rng._counter, first], device=a.device)
         a.rng._counter += self.draws
-        with _checked(self.checked), warnings.catch_warnings():
+        with warnings.catch_warnings():  # in the step's stance (compiled.stance)
             # clip_to_reach's cached mask is traced as a plain function: the same tensor
             warnings.filterwarnings("ignore", "Dynamo detected a call to a `functools.lru_cache`")
             chosen = self.compiled(a.s, a.motiv, previous, seen, tuple(a.states), a.rng._key)

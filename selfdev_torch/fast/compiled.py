@@ -28,7 +28,8 @@ from typing import Any, NamedTuple
 import torch
 from torch._higher_order_ops.scan import scan
 
-from selfdev_torch.fast.neural import Pair, _inputs, _targets, clipped, draws, forward, replays
+from selfdev_torch.fast.cells import forward
+from selfdev_torch.fast.neural import Pair, _inputs, _targets, clipped, draws, replays
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.predictors.neural import NeuralPredictor, RunningMoments, _parts
 from selfdev_torch.rng import _mix32_int, draw_bits
@@ -75,6 +76,13 @@ def _checked(checked: int) -> contextlib.AbstractContextManager:
     return torch.compiler.set_stance(skip_guard_eval_unsafe=True)
 
 
+def stance(*graphs: Any) -> contextlib.AbstractContextManager:
+    """The stance of a step's calls of ``graphs``, set once for them all (:func:`_checked`:
+    without the guards once each was called with them; each stance set and reset costs about as
+    much as a small op's call, in Python): the graphs' calls themselves set none."""
+    return _checked(min(graph.checked for graph in graphs))
+
+
 class CompiledTraining:
     """The learn of Πm, Πs and Πmotiv in a step as one compiled graph (module doc): each pair
     added to its device's statistics (returned, and set as the device's) and replay ring (in
@@ -102,6 +110,16 @@ class CompiledTraining:
         self.unrolled = predictors.m.device.type == "cuda"
         self.train = _compile(self._train, predictors.m.device, **TRAINING_OPTIONS)
         self.checked = 0  # the threads of its call with its guards on the run's tensors (_checked)
+        # Adam's step counts, one 0-d tensor per weight as torch.optim.Adam keeps them, as views of
+        # one tensor (:meth:`_count`): one op advances them (a _foreach_add_ over the 18 measured
+        # about 10% of one agent's plain compiled step, ~15 us per 0-d tensor)
+        self.steps = torch.zeros(sum(map(len, self.shapes)))
+        each = [
+            float(1 + updates)
+            for updates, shape in zip(self.updates, self.shapes, strict=True)
+            for _ in shape
+        ]
+        self.increments = torch.tensor(each)
 
     def _train(self, devices: list[dict[str, Any]], numbers: Tensor) -> list:
         """The step's learn of the three devices, made in their tensors: each pair added to the
@@ -170,12 +188,23 @@ class CompiledTraining:
         numbers = torch.ones(len(self.predictors), 5, dtype=torch.int64, device=self.predictors.m.device)
         self.train(list(map(_placeholders, self.predictors)), numbers)
 
+    def _count(self) -> None:
+        """Adam's step counts advanced by the step's updates of each device, in one op on
+        :attr:`steps`, whose views they are (a count that is not, as after a checkpoint's load,
+        is copied in and replaced by its view first: the same value)."""
+        owners = ((p, param) for p in self.predictors for param in p.params.values())
+        for i, (p, param) in enumerate(owners):
+            state = p.optimizer.state[param]
+            if state["step"]._base is not self.steps:
+                self.steps[i] = state["step"]
+                state["step"] = self.steps[i]
+        self.steps.add_(self.increments)
+
     def __call__(self, pairs: list[Pair]) -> None:
         """The learn of the step's pairs, one per device (its counts advanced here)."""
         numbers = torch.tensor([_numbers(pair.predictor) for pair in pairs], device=self.predictors.m.device)
-        _count_steps([pair.predictor for pair in pairs])
-        with _checked(self.checked):
-            stats = self.train([_device_args(pair) for pair in pairs], numbers)
+        self._count()
+        stats = self.train([_device_args(pair) for pair in pairs], numbers)  # in the step's stance
         self.checked = torch.get_num_threads()
         if self.unrolled:  # on CUDA: CUDA graphs' outputs are overwritten by the next call
             stats = torch.utils._pytree.tree_map(torch.clone, stats)
@@ -235,7 +264,8 @@ def _numbers(p: NeuralPredictor) -> list[int]:
     """What the graph needs of device ``p``'s counts this step: the statistics' count after the
     pair, the ring's slot for it and the pairs kept then, the hash of the replay draw's
     counter, Adam's steps before it (:meth:`AgentRNG.bits`' and ``torch.optim.Adam``'s Python
-    halves); each advanced here, as the eager learn advances it, but Adam's (:func:`_count_steps`)."""
+    halves); each advanced here, as the eager learn advances it, but Adam's
+    (:meth:`CompiledTraining._count`)."""
     states = [p.optimizer.state[param] for param in p.params.values()]
     if not states[0]:
         for param, state in zip(p.params.values(), states, strict=True):
@@ -248,18 +278,6 @@ def _numbers(p: NeuralPredictor) -> list[int]:
     p.rng._counter += replays(p)
     replay = max(p.replay, 1)
     return [p.stats["y"].count, p.seen % replay, min(p.seen + 1, replay), _mix32_int(counter), steps]
-
-
-def _count_steps(predictors: list[NeuralPredictor]) -> None:
-    """Adam's step counts (one tensor per weight) advanced by the step's updates of each device,
-    one ``_foreach_add_`` for the devices of the same number of updates (one a device measured
-    about 2% of one agent's compiled step)."""
-    counts: dict[float, list[Tensor]] = {}
-    for p in predictors:
-        steps = [p.optimizer.state[param]["step"] for param in p.params.values()]
-        counts.setdefault(float(1 + (p.replay_updates if replays(p) else 0)), []).extend(steps)
-    for value, steps in counts.items():
-        torch._foreach_add_(steps, value)
 
 
 def _device_args(pair: Pair) -> dict:
