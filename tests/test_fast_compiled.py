@@ -103,6 +103,25 @@ UNEVEN = [*ELMAN, *(f"predictor@predictors.{d}=elman" for d in ["s", "motiv"])]
 UNEVEN += ["predictors.motiv.replay_updates=3", "predictors.s.replay=0"]
 
 
+def test_adams_step_counts_go_on_from_a_loaded_optimizers(make_cfg):
+    """The compiled learn keeps Adam's step counts as views of one tensor, advanced in one op
+    (CompiledTraining._count), each device's by its own updates: counts that a load replaced
+    (a checkpoint's resume) are taken in and go on from their values."""
+    agent, _, _ = build(make_cfg(*UNEVEN, agents=2))
+    training = compiled.CompiledTraining(agent.predictors)
+    for p in agent.predictors:
+        compiled._numbers(p)  # Adam's state made, as at the first compiled learn
+    training._count()
+    for p in agent.predictors:
+        p.optimizer.load_state_dict(copy.deepcopy(p.optimizer.state_dict()))  # new count tensors
+    training._count()
+    assert training.updates == [8, 0, 3]
+    for p, updates in zip(agent.predictors, training.updates, strict=True):
+        steps = [p.optimizer.state[w]["step"] for w in p.params.values()]
+        assert all(step._base is training.steps for step in steps)
+        assert [step.item() for step in steps] == [2.0 * (1 + updates)] * len(steps)
+
+
 # the LSTM and MLP cases in the slow run: the replay loop run as Python (scan's eager form) takes
 # 5-15 s for them
 NETWORKS = [
