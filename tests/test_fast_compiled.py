@@ -98,9 +98,10 @@ def _uncompiled(simulation: FastNeuralSimulation, unrolled: bool = False) -> Fas
     return simulation
 
 
-# devices of other replay counts: Πmotiv's replay loop stops early, Πs has none
+# devices of other replay counts: Πmotiv's replay loop stops early, Πs has none; Πs's std floor
+# binds (its targets' spread over 25 steps is under 0.05)
 UNEVEN = [*ELMAN, *(f"predictor@predictors.{d}=elman" for d in ["s", "motiv"])]
-UNEVEN += ["predictors.motiv.replay_updates=3", "predictors.s.replay=0"]
+UNEVEN += ["predictors.motiv.replay_updates=3", "predictors.s.replay=0", "predictors.s.std_floor=0.05"]
 
 
 # the LSTM and MLP cases in the slow run: the replay loop run as Python (scan's eager form) takes

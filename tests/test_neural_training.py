@@ -307,6 +307,7 @@ def test_context_is_the_state_before_or_after_the_updates(context):
         ({"eps": -1.0}, "eps"),
         ({"clip": -0.1}, "clip"),
         ({"context": "fresh"}, "context"),
+        ({"std_floor": 0.0}, "std_floor"),
     ],
 )
 def test_bad_optimizer_and_context_options_name_their_key(kwargs, key):
@@ -327,6 +328,17 @@ def test_moments_window_turns_welford_into_moving_moments_past_the_window():
     run_learn(net, xs[2:], ys[2:])
     assert_close(net.stats["y"].mean, torch.tensor([[3.5]]))
     assert_close(net.stats["y"].std, torch.tensor([[6.75**0.5]]))
+
+
+@pytest.mark.parametrize("floor", [1e-4, 1e-3])
+def test_std_floor_bounds_the_scale_of_a_constant_target(floor):
+    """A target held at 0.99 for 5 pairs (a still head's σ) has std 0, so it is scaled by the
+    floor: its next value 0.995 is (0.995 - 0.99) / floor standard units, 50 or 5."""
+    net = make(MLP, 1, agents=1, hidden=2, std_floor=floor)
+    run_learn(net, torch.zeros(5, 1, IN_DIM), torch.full((5, 1, 1), 0.99))
+    assert net.stats["y"].std.item() == pytest.approx(floor, rel=1e-6)  # float32
+    scaled = net.stats["y"].scale(torch.full((1, 1, 1), 0.995)).item()
+    assert scaled == pytest.approx(0.005 / floor, rel=1e-4)
 
 
 def test_moments_window_zero_is_welford_bit_for_bit():

@@ -30,7 +30,7 @@ from torch._higher_order_ops.scan import scan
 
 from selfdev_torch.fast.neural import Pair, _inputs, _targets, clipped, draws, forward, replays
 from selfdev_torch.predictors.base import Devices
-from selfdev_torch.predictors.neural import NeuralPredictor, RunningMoments, _parts
+from selfdev_torch.predictors.neural import NeuralPredictor, _parts
 from selfdev_torch.rng import _mix32_int, draw_bits
 from selfdev_torch.types import Tensor
 
@@ -315,12 +315,12 @@ def _recorded(p: NeuralPredictor, args: dict, count: Tensor, slot: Tensor) -> tu
     if args["memory"] is not None:
         row = torch.cat([x, target, *_parts(args["state"])], dim=-1)
         args["memory"].index_copy_(1, slot.view(1), row[:, None])
-    window = p.moments_window
+    window, floor = p.moments_window, p.std_floor
     moments = args["moments"]
-    return _added(moments[:2], x, count, window), _added(moments[2:], target, count, window)
+    return _added(moments[:2], x, count, window, floor), _added(moments[2:], target, count, window, floor)
 
 
-def _added(moments: list[Tensor], value: Tensor, count: Tensor, window: int) -> Moments:
+def _added(moments: list[Tensor], value: Tensor, count: Tensor, window: int, floor: float) -> Moments:
     """:meth:`RunningMoments.add` of ``value (A, D)`` to ``(mean, m2)``, ``count`` the values
     after it (a tensor: one graph for every count): the new ``(mean, m2, std)``."""
     mean, m2 = moments
@@ -334,7 +334,7 @@ def _added(moments: list[Tensor], value: Tensor, count: Tensor, window: int) -> 
         variance = (1.0 - rate) * (m2 / (count - 1) + rate * delta * delta)
         new_mean = torch.where(late, mean + delta * rate, new_mean)
         new_m2 = torch.where(late, variance * count, new_m2)
-    return Moments(new_mean, new_m2, torch.sqrt(new_m2 / count).clamp_min(RunningMoments.floor))
+    return Moments(new_mean, new_m2, torch.sqrt(new_m2 / count).clamp_min(floor))
 
 
 def _step_sizes(hyper: tuple[float, ...], steps: Tensor, updates: int) -> tuple[Tensor, Tensor]:

@@ -64,7 +64,7 @@ SHARED = ("capacity", "k", "every", "replace")
 NEURAL = (Elman, GRU, LSTM, MLP)  # the neural step's predictors (fast/neural.py), bptt = 1
 NEURAL_KEYS = HYDRA | {"hidden", "lr", "weight_decay", "optimizer", "bptt", "standardise", "inputs"}
 NEURAL_KEYS |= {"replay", "replay_updates", "replay_batch", "warmup"}
-NEURAL_KEYS |= {"betas", "eps", "clip", "context", "moments_window"}
+NEURAL_KEYS |= {"betas", "eps", "clip", "context", "moments_window", "std_floor"}
 RLS_KEYS = HYDRA | {"forgetting", "delta"}
 FAST = (Prototype, RLS, *NEURAL)  # the predictors with a fast step, three of one kind
 KEYS: dict[type, set[str]] = {Prototype: PROTOTYPE_KEYS, RLS: RLS_KEYS, MLP: NEURAL_KEYS | {"layers"}}

@@ -78,6 +78,9 @@ class NeuralPredictor(Predictor):
             recent stream: an agent that tracks shrinks its σ targets' spread, and their
             contrast between commands then weighs more in the loss (100, the default: the
             Elman tracks the light in 30 of 32 agents, 16 of 32 with 0).
+        std_floor: the smallest standard deviation the running moments scale by. A feature that
+            stays constant (σ_hpan of a head held still) is centred rather than blown up, and
+            its first change after a long stillness weighs at most ``change / std_floor``.
         optimizer: a ``torch.optim`` class or partial (Hydra ``_partial_: true``) taking the
             parameter list; overrides ``lr`` and ``weight_decay``. ``None``: Adam(W) at ``lr``.
         bptt: truncation window k of backpropagation through time, in steps.
@@ -118,6 +121,7 @@ class NeuralPredictor(Predictor):
         clip: float = 0.0,
         context: str = "kept",
         moments_window: int = 100,
+        std_floor: float = 1e-4,
         optimizer: OptimizerFactory | None = None,
         bptt: int = 1,
         standardise: bool = True,
@@ -136,6 +140,7 @@ class NeuralPredictor(Predictor):
         self.clip = checks.number("clip", clip, 0.0)
         self.context = checks.choice("context", context, CONTEXTS)
         self.moments_window = checks.integer("moments_window", moments_window, 0)
+        self.std_floor = checks.number("std_floor", std_floor, 0.0, open_low=True)
         self.bptt = checks.integer("bptt", bptt, 1)
         self.standardise = checks.boolean("standardise", standardise)
         self.inputs = checks.choice("inputs", inputs, INPUT_SCALES)
@@ -155,8 +160,8 @@ class NeuralPredictor(Predictor):
         self.rng = rng.child("replay")  # drawn after the weights: their values do not change
         self.seen = 0  # pairs learned, the same for every agent
         self.stats = {
-            "x": RunningMoments(agents, in_dim, self.device, self.moments_window),
-            "y": RunningMoments(agents, out_dim, self.device, self.moments_window),
+            "x": RunningMoments(agents, in_dim, self.device, self.moments_window, self.std_floor),
+            "y": RunningMoments(agents, out_dim, self.device, self.moments_window, self.std_floor),
         }
         self.memory = torch.zeros(0)  # the replay ring (A, replay, features), made on the first learn
 
@@ -292,10 +297,11 @@ class RunningMoments:
     """Running mean and variance of a stream ``(A, D)``, per agent and feature (Welford); past
     ``window`` values (``window > 0``), exponential moving moments of rate ``1 / window``."""
 
-    floor = 1e-4  # smallest standard deviation used: a constant feature is centred, not blown up
-
-    def __init__(self, agents: int, features: int, device: torch.device, window: int = 0) -> None:
+    def __init__(
+        self, agents: int, features: int, device: torch.device, window: int = 0, floor: float = 1e-4
+    ) -> None:
         self.window = window
+        self.floor = floor  # smallest standard deviation used: a constant feature is centred, not blown up
         self.count = 0
         self.mean = torch.zeros(agents, features, device=device)
         self.m2 = torch.zeros(agents, features, device=device)  # count × the variance
