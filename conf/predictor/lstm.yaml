@@ -19,8 +19,9 @@ inputs: range         # range: their known [0, 1] range, (x - 0.5) * sqrt(12); r
 moments_window: 100   # 0: the running moments weigh all pairs seen alike; n: past n pairs, moving moments
                       # of rate 1/n (the target scale follows the recent stream). elman, light_stability,
                       # seeds 5000-8000 x 8 agents: 100 tracked 30/32, 300 22/32, 0 (all pairs) 16/32
-std_floor: 1.0e-4     # the smallest standard deviation the moments scale by (a still head's σ targets);
-                      # the elman and gru use 1e-3 (conf/predictor/elman.yaml); not measured for this network
+std_floor: 1.0e-3     # the smallest standard deviation the moments scale by (a still head's σ targets), the
+                      # shared default measured with the elman and gru (conf/predictor/elman.yaml); not
+                      # measured in closed loop for this network
 weight_decay: 0.0     # AdamW's decoupled decay (0: Adam); elman, seed 5000: 0.01 tracked 5/8, 0.1 0/8
 betas: [0.9, 0.999]   # the default optimizer's decay rates of its running mean and square of gradients
                       # (elman, seeds 5000: [0.9, 0.99] tracked 4/8, as the default)

@@ -121,7 +121,7 @@ class NeuralPredictor(Predictor):
         clip: float = 0.0,
         context: str = "kept",
         moments_window: int = 100,
-        std_floor: float = 1e-4,
+        std_floor: float = 1e-3,
         optimizer: OptimizerFactory | None = None,
         bptt: int = 1,
         standardise: bool = True,
