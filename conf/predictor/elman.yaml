@@ -27,9 +27,10 @@ std_floor: 1.0e-3     # the smallest standard deviation the moments scale by. A 
                       # then weighs change/floor standard units: 50 with 1e-4 (one pair outweighs a replay
                       # batch), 5 with 1e-3. head_stability, seeds 5000-12000 x 8 agents, 1500 steps, stops
                       # near the start: 1e-3 8,7,6,8,6,7,5,7 = 54/64, 1e-4 (before) 7,5,4,5,4,7,5,7 = 44/64
-                      # (prototype 46/64); 1e-2 0/8 (seed 9000). light_stability, seeds 5000, 6000, 9000,
-                      # 10000: 8,7,8,8 tracked, as with 1e-4; the gru 8,8,7,8. predictability, seeds 5000,
-                      # 6000: 16/16 at most 20% at a limit, 13/16 both sides, 1e-4 15/16 and 11/16
+                      # (prototype 46/64); 1e-2 0/8 (seed 9000). light_stability, seeds 5000-12000:
+                      # 8,7,7,8,8,8,8,8 = 62/64 tracked, as with 1e-4; the gru 63/64. predictability,
+                      # seeds 5000-8000: 31/32 at most 20% at a limit, 24/32 both sides (5000, 6000 with
+                      # 1e-4: 15/16 and 11/16, with 1e-3 16/16 and 13/16)
                       # (docs/comparison/online_training.md "head_stability: the moments' floor")
 weight_decay: 0.0     # AdamW's decoupled decay (0: Adam); elman, seed 5000: 0.01 tracked 5/8, 0.1 0/8
 betas: [0.9, 0.999]   # the default optimizer's decay rates of its running mean and square of gradients

@@ -26,8 +26,8 @@ std_floor: 1.0e-3     # the smallest standard deviation the moments scale by. A 
                       # targets constant, their std falls to the floor, and a 1-degree move's change (~0.005)
                       # then weighs change/floor standard units: 50 with 1e-4 (one pair outweighs a replay
                       # batch), 5 with 1e-3. As the elman's (conf/predictor/elman.yaml; head_stability not
-                      # measured with the gru). light_stability, seeds 5000, 6000, 9000, 10000 x 8 agents,
-                      # 1500 steps: 8,8,7,8 tracked, 1e-4 8,8,7,7 on another CPU (docs/comparison/online_training.md)
+                      # measured with the gru). light_stability, seeds 5000-12000 x 8 agents, 1500 steps:
+                      # 8,8,8,8,7,8,8,8 = 63/64 tracked, 1e-4 62/64 on another CPU (docs/comparison/online_training.md)
 weight_decay: 0.0     # AdamW's decoupled decay (0: Adam); elman, seed 5000: 0.01 tracked 5/8, 0.1 0/8
 betas: [0.9, 0.999]   # the default optimizer's decay rates of its running mean and square of gradients
                       # (elman, seeds 5000: [0.9, 0.99] tracked 4/8, as the default)
