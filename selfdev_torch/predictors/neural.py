@@ -297,9 +297,7 @@ class RunningMoments:
     """Running mean and variance of a stream ``(A, D)``, per agent and feature (Welford); past
     ``window`` values (``window > 0``), exponential moving moments of rate ``1 / window``."""
 
-    def __init__(
-        self, agents: int, features: int, device: torch.device, window: int = 0, floor: float = 1e-4
-    ) -> None:
+    def __init__(self, agents: int, features: int, device: torch.device, window: int, floor: float) -> None:
         self.window = window
         self.floor = floor  # smallest standard deviation used: a constant feature is centred, not blown up
         self.count = 0
