@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import os
 import subprocess
 import sys
 from collections.abc import Callable
@@ -14,6 +15,9 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
 CONF = Path(__file__).resolve().parent.parent / "conf"
+
+if os.environ.get("PYTEST_XDIST_WORKER"):  # a pytest-xdist worker (`pytest -n 2`): one process a
+    torch.set_num_threads(1)  # core, so a second intra-op thread in each only contends
 
 
 _COMPOSED: dict[tuple, DictConfig] = {}
