@@ -258,9 +258,12 @@ def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch, threa
 
 
 @pytest.mark.slow
-def test_a_compiled_population_agent_equals_its_run_alone():
-    """The kernels do not round an agent's numbers by the population size: bit for bit."""
-    assert_population_equals_alone(SHORT, "true")
+@pytest.mark.parametrize(("agents", "checked"), [(3, (0, 1, 2)), (20, (0, 17, 19))])
+def test_a_compiled_population_agent_equals_its_run_alone(agents, checked):
+    """The kernels do not round an agent's numbers by the population size: bit for bit. The
+    choice's kernels vectorise across agents (fast/lanes.py): 3 agents and one fill one vector of
+    16 lanes, 20 agents two (agents 17 and 19 in the second)."""
+    assert_population_equals_alone(SHORT, "true", agents=agents, checked=checked)
 
 
 def _figures(compile_value: str, agents: int, steps: int, seed: int) -> robustness.Result:

@@ -99,11 +99,13 @@ def test_fast_neural_step_equals_the_eager_step_over_500_steps(name):
     assert late.std(0).min() > 0  # past the warm-up the candidates no longer tie
 
 
-def assert_population_equals_alone(overrides: list[str], compile_value: str, seed: int = 7) -> None:
-    """Agent i of a 3-agent population (seed ``seed``) equals the run of seed ``seed + i`` alone,
-    every row bit for bit, over 40 steps."""
-    _, population, _ = simulate(_cfg([*overrides, f"seed={seed}"], 40, 3), compile_value)
-    for i in range(3):
+def assert_population_equals_alone(
+    overrides: list[str], compile_value: str, seed: int = 7, agents: int = 3, checked: tuple = (0, 1, 2)
+) -> None:
+    """Agent i of an ``agents``-agent population (seed ``seed``) equals the run of seed ``seed + i``
+    alone, every row bit for bit, over 40 steps, for each i of ``checked``."""
+    _, population, _ = simulate(_cfg([*overrides, f"seed={seed}"], 40, agents), compile_value)
+    for i in checked:
         _, alone, _ = simulate(_cfg([*overrides, f"seed={seed + i}"], 40, 1), compile_value)
         for t, (row, own) in enumerate(zip(population, alone, strict=True)):
             for key, value in own.items():

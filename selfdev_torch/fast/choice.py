@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 
 import torch
 from torch.utils._pytree import tree_map
 
 from selfdev_torch.actuation import GridCandidates, RandomCandidates
 from selfdev_torch.agent import Agent
+from selfdev_torch.fast import lanes
 from selfdev_torch.fast.compiled import _compile
 from selfdev_torch.fast.neural import choose
 from selfdev_torch.predictors.base import Devices, squeeze_state
@@ -88,7 +90,9 @@ class CompiledChoice:
         generator = agent.actuation.generator
         if isinstance(generator, GridCandidates):  # moved once, here: the graph then reads it
             generator.grid = generator.grid.to(agent.device)
-        self.compiled = _compile(self._choose, agent.device, **SCALAR)
+        # Elman or MLP devices: their predictions with the agents last, vectorised (fast/lanes.py)
+        self.packed = lanes.Packed(agent) if lanes.applies(agent) else None
+        self.compiled = _compile(self._choose, agent.device, **({} if self.packed else SCALAR))
         self.checked = 0  # the threads of its call with its guards (compiled._checked, stance)
 
     def __call__(self) -> tuple[Tensor, Tensor, Ahead | None]:
@@ -102,20 +106,31 @@ class CompiledChoice:
         with warnings.catch_warnings():  # in the step's stance (compiled.stance)
             # clip_to_reach's cached mask is traced as a plain function: the same tensor
             warnings.filterwarnings("ignore", "Dynamo detected a call to a `functools.lru_cache`")
-            chosen = self.compiled(a.s, a.motiv, previous, seen, tuple(a.states), a.rng._key)
+            packed = None if self.packed is None else self.packed(a, previous)  # type: ignore[arg-type]
+            chosen = self.compiled(a.s, a.motiv, previous, seen, tuple(a.states), a.rng._key, packed)
         self.checked = torch.get_num_threads()
         if a.device.type == "cuda":  # CUDA graphs' outputs are overwritten by the next call
             chosen = tree_map(torch.clone, chosen)
         return chosen
 
     def _choose(
-        self, s: Tensor, motiv: Tensor, previous: Tensor, seen: Tensor, states: tuple, key: Tensor
+        self,
+        s: Tensor,
+        motiv: Tensor,
+        previous: Tensor,
+        seen: Tensor,
+        states: tuple,
+        key: Tensor,
+        packed: Any,
     ) -> tuple[Tensor, Tensor, Ahead]:
         """The traced choice; ``seen``: each device's pairs, the stream's counter, whether this is
         the first step (no ``SM(t−1)``: Πm's state is not advanced). Also returns each device's
-        prediction of the step's pair and its state after it (:data:`Ahead`)."""
+        prediction of the step's pair and its state after it (:data:`Ahead`). ``packed``:
+        :class:`lanes.Packed`'s tensor, where the lanes apply."""
         a = self.agent
         devices = Devices(*(Tied(p, seen[d]) for d, p in enumerate(a.predictors)))
+        if packed is not None:
+            return self._choose_lanes(s, seen, key, devices, packed)
         predicted_m, advanced = devices.m.predict(previous[:, None], states[0])
         state_m = states[0]
         if state_m is not None:
@@ -130,3 +145,29 @@ class CompiledChoice:
             predicted, after = device.predict(sm, state)
             ahead.append((predicted, squeeze_state(after)))
         return command, expected, ahead
+
+    def _choose_lanes(
+        self, s: Tensor, seen: Tensor, key: Tensor, tied: Any, packed: Tensor
+    ) -> tuple[Tensor, Tensor, Ahead]:
+        """:meth:`_choose` with the devices' predictions in lanes (fast/lanes.py), from ``packed``
+        (:class:`lanes.Packed`)."""
+        a, count = self.agent, self.agent.agents
+        assert self.packed is not None
+        devices, states, (s_lanes, motiv, previous) = self.packed.unpack(packed, a, tied)
+        predicted_m, state_m = lanes.ahead(devices[0], previous, states[0])
+        if state_m is not None:
+            state_m = torch.where(seen[4] > 0, states[0], state_m)  # the first step: no SM(t-1)
+        bounds = a.normalisation.reach(s) if a.actuation.reachable else None
+        states = [state_m, *states[1:]]
+        actuation, rng = a.actuation, Salted(key, seen[3])  # Actuation.act, the rollout in lanes:
+        commands, copies = actuation.within_reach(actuation.generator.generate(count, rng), bounds)  # type: ignore[arg-type]
+        returns = lanes.anticipate(
+            commands, s_lanes, motiv, devices, states, actuation.reward, actuation.horizon
+        )
+        choice = actuation.select(returns, rng, copies)
+        agent = torch.arange(count, device=s.device)
+        command, expected = commands[agent, choice], returns[agent, choice]
+        sm = torch.cat([lanes.to_lanes(command, self.packed.width), s_lanes], 1)  # SM(t), learned next
+        ahead = [(predicted_m, state_m)]
+        ahead += [lanes.ahead(lane, sm, state) for lane, state in zip(devices[1:], states[1:], strict=True)]
+        return command, expected, [(lanes.agents(y, count), lanes.agents(after, count)) for y, after in ahead]

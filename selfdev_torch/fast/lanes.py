@@ -1,0 +1,174 @@
+"""``compile=true``: the Elman and MLP devices' predictions in the choice's graph with the agents
+axis last, so that inductor's kernels vectorise across agents (fast/choice.py).
+
+In the ``(A, N, H)`` layout the products of :func:`selfdev_torch.predictors.neural.linear` sum
+over the last, contiguous axis: a kernel vectorises there (a 6- or 12-wide sum), or, as the
+choice's graph was compiled before this, not at all, since its rounding then depended on the
+population size. Here every tensor is ``(..., W)``: its features first, the agents last, padded
+with zeros to ``W``, a multiple of :data:`LANES`. Each agent is one lane of a vector: its sums
+run over the features in the same order at any population size, and the padding leaves no
+agent in a partial vector, so agent i of a population is its run alone bit for bit (a test).
+
+The same arithmetic as the agent's code (eq 15's rollout, :meth:`Actuation.anticipate`; the
+devices' standardisation, warm-up tie and clipping to ``[0, 1]``; eq 11's reward), in another
+order of the products' terms, so within float32 rounding of it (tests/test_fast_compiled.py).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+
+from selfdev_torch.predictors.neural import MLP, SQRT_12
+from selfdev_torch.predictors.recurrent import Elman
+from selfdev_torch.reward import Reward
+from selfdev_torch.types import Tensor
+
+# the agents are padded to a multiple of this: AVX-512's 16 float lanes (AVX2's 8 divide it)
+LANES = 16
+
+
+def applies(agent: Any) -> bool:
+    """Whether the choice's devices and reward have a lanes form: Elman or MLP, eq 11's reward."""
+    kinds = {type(p) for p in agent.predictors}
+    return kinds <= {Elman, MLP} and type(agent.actuation.reward) is Reward
+
+
+def width(agents: int) -> int:
+    """The lanes of ``agents`` agents: the next multiple of :data:`LANES`."""
+    return -(-agents // LANES) * LANES
+
+
+def to_lanes(t: Tensor, w: int) -> Tensor:
+    """``t (A, ...)`` in lanes, ``(w / LANES, ..., LANES)``: zeros past the agents."""
+    padded = F.pad(t, (0, 0) * (t.dim() - 1) + (0, w - t.shape[0]))
+    return padded.view(w // LANES, LANES, *t.shape[1:]).movedim(1, -1)
+
+
+def agents(t: Tensor | None, count: int) -> Any:
+    """:func:`to_lanes` undone (``None`` as it is), contiguous as the agent's own tensors are
+    (a state of other strides would fail a guard at the next call: a recompile)."""
+    return None if t is None else t.movedim(-1, 1).flatten(0, 1)[:count].contiguous()
+
+
+class Packed:
+    """What the lanes read, made before the graph as one tensor ``(n, W)``: each device's weights
+    and statistics, the states, ``S(t)``, ``Motiv(t)`` and ``SM(t−1)``, each agent's a column,
+    zeros past them. In the graph its parts are views (:meth:`unpack`); a transpose made in the
+    graph was fused into each kernel's loads, strided across agents (measured 2.6× slower)."""
+
+    def __init__(self, agent: Any) -> None:
+        self.count, self.width = agent.agents, width(agent.agents)
+        sm = torch.empty(agent.agents, agent.predictors.m.in_dim)  # SM(t-1)'s shape
+        self.shapes = [t.shape[1:] for t in self.tensors(agent, sm)]
+
+    @staticmethod
+    def tensors(agent: Any, previous: Tensor) -> list[Tensor]:
+        """The tensors packed, ``(A, ...)`` each, in :meth:`unpack`'s order."""
+        out = []
+        for p in agent.predictors:
+            out += [*p.params.values(), *(t for key in "xy" for t in (p.stats[key].mean, p.stats[key].std))]
+        return out + [s for s in agent.states if s is not None] + [agent.s, agent.motiv, previous]
+
+    def __call__(self, agent: Any, previous: Tensor) -> Tensor:
+        flat = torch.cat([t.reshape(self.count, -1) for t in self.tensors(agent, previous)], 1)
+        return to_lanes(flat, self.width).contiguous()  # (B, n, LANES)
+
+    def unpack(self, packed: Tensor, agent: Any, tied: Any) -> tuple[list[Lane], list, list[Tensor]]:
+        """The devices in lanes, their states (``None`` for an MLP) and ``S(t)``, ``Motiv(t)``,
+        ``SM(t−1)``, as views of ``packed``."""
+        sizes = [math.prod(shape) for shape in self.shapes]
+        blocks = packed.shape[0]
+        parts = iter(
+            p.view(blocks, *shape, LANES)
+            for p, shape in zip(packed.split(sizes, 1), self.shapes, strict=True)
+        )
+        devices = []
+        for device in tied:
+            weights = {name: next(parts) for name in device.predictor.params}
+            stats = {key: (next(parts), next(parts)) for key in "xy"}
+            devices.append(Lane(device, weights, stats))
+        states = [None if s is None else next(parts) for s in agent.states]
+        return devices, states, list(parts)
+
+
+def _linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+    """:func:`linear` in lanes: ``x (B, N, D_in, L)``, ``weight (B, D_out, D_in, L)``, ``bias (B, D_out, L)``
+    → ``(B, N, D_out, L)``."""
+    return bias[:, None] + (x[:, :, None] * weight[:, None]).sum(3)
+
+
+class Lane:
+    """A device of the choice (:class:`selfdev_torch.fast.choice.Tied`) in lanes: its weights and
+    statistics as ``(..., W)``, its :meth:`Tied.predict` on ``x (N, D_in, W)``."""
+
+    def __init__(
+        self, tied: Any, weights: dict[str, Tensor], stats: dict[str, tuple[Tensor, Tensor]]
+    ) -> None:
+        self.predictor, self.w, self.stats = tied.predictor, weights, stats
+        self.tie = torch.where(tied.unseen, 0.5, stats["y"][0])  # the warm-up's tie (O, W)
+        self.tied = tied.tied
+
+    def predict(self, x: Tensor, state: Tensor | None) -> tuple[Tensor, Tensor | None]:
+        """``x (N, D_in, W)``, a state ``(H, W)`` or ``(N, H, W)`` → the prediction
+        ``(N, D_out, W)`` (the warm-up's tie where tied) and the new state."""
+        p, w = self.predictor, self.w
+        if p.standardise and p.inputs == "running":
+            x = (x - self.stats["x"][0][:, None]) / self.stats["x"][1][:, None]
+        elif p.standardise:
+            x = (x - 0.5) * SQRT_12
+        if isinstance(p, Elman):
+            assert state is not None
+            h0 = state if state.dim() == 4 else state[:, None]
+            state = torch.tanh(
+                _linear(x, w["weight_ih"], w["bias_ih"]) + _linear(h0, w["weight_hh"], w["bias_hh"])
+            )
+            y = _linear(state, w["weight_out"], w["bias_out"])
+        else:
+            for i in range(p.layers):
+                x = torch.tanh(_linear(x, w[f"weight_{i}"], w[f"bias_{i}"]))
+            y = _linear(x, w["weight_out"], w["bias_out"])
+        if p.standardise:
+            y = y * self.stats["y"][1][:, None] + self.stats["y"][0][:, None]
+        return torch.where(self.tied, self.tie[:, None], y), state
+
+
+def anticipate(  # noqa: PLR0913 (Actuation.anticipate's arguments, and the actuation's two)
+    commands: Tensor,
+    sensory: Tensor,
+    motiv: Tensor,
+    devices: list[Lane],
+    states: list,
+    reward: Reward,
+    horizon: int,
+) -> Tensor:
+    """:meth:`Actuation.anticipate` (eq 15) of ``commands (A, N, 2)`` in lanes: ``(A, N)``;
+    ``sensory (4, W)``, ``motiv (6, W)`` and ``states`` in lanes; ``reward``, ``horizon``: the
+    actuation's."""
+    count, w = commands.shape[0], sensory.shape[0] * LANES
+    x = to_lanes(commands, w)  # (B, N, 2, L)
+    x = torch.cat([x, sensory[:, None].expand(-1, x.shape[1], -1, -1)], 2)
+    previous = motiv[:, None]
+    alpha, inc = reward.alpha[:, None], reward.use_inc[:, None]
+    (m, s, motiv_device), (state_m, state_s, state_motiv) = devices, states
+    total = torch.zeros(x.shape[:2] + x.shape[3:], device=x.device)
+    for _ in range(horizon):
+        s_hat, state_s = s.predict(x, state_s)
+        m_hat, state_m = m.predict(x, state_m)
+        motiv_hat, state_motiv = motiv_device.predict(x, state_motiv)
+        s_hat, m_hat, motiv_hat = (y.clamp(0.0, 1.0) for y in (s_hat, m_hat, motiv_hat))
+        total = total + (torch.where(inc, (motiv_hat - previous).clamp(min=0.0), motiv_hat) * alpha).sum(2)
+        previous = motiv_hat
+        x = torch.cat([m_hat, s_hat], 2)
+    return agents(total, count)
+
+
+def ahead(device: Lane, x: Tensor, state: Tensor | None) -> tuple[Tensor, Tensor | None]:
+    """``device``'s prediction of one pair ``x (D_in, W)`` from ``state (H, W)``: ``(A, 1, D_out)``
+    (as :meth:`Tied.predict` gives it) and the state after it, both in lanes (``(1, D_out, W)``,
+    ``(H, W)``)."""
+    y, after = device.predict(x[:, None], state)
+    return y, None if after is None else after[:, 0]
