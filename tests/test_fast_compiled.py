@@ -158,11 +158,18 @@ def test_the_choice_draws_in_the_graph_are_the_streams_own(make_cfg):
         assert torch.equal(salted.uniform(shape), twin.uniform(shape))
 
 
-def test_the_compiled_choice_is_the_eager_choice_run_uncompiled():
+@pytest.mark.parametrize("predictor", ["elman", "mlp", "gru"])
+def test_the_compiled_choice_is_the_eager_choice_run_uncompiled(predictor):
     """Random candidates, epsilon's draws and the mirrored warm-up moves (run eagerly) through the
     choice's graph code, step by step from the eager run's state: the eager step's rows and state
-    within float32 rounding, the actuation stream advanced as far."""
-    overrides = ["predictor=elman", "actuation=random", "actuation.candidates=25", "actuation.horizon=3"]
+    within float32 rounding, the actuation stream advanced as far. The Elman's and the MLP's
+    predictions are made in lanes (fast/lanes.py), the GRU's by the agent's own code."""
+    overrides = [
+        f"predictor={predictor}",
+        "actuation=random",
+        "actuation.candidates=25",
+        "actuation.horizon=3",
+    ]
     overrides += ["actuation.epsilon=0.2", "actuation.warmup_moves=mirrored", "predictor.warmup=10"]
     overrides += ["predictor.replay_batch=16"]
     eager = simulation_for(*_built(overrides, 25, 3, "auto"))
