@@ -11,7 +11,10 @@ choice, the graph also makes each device's prediction of the pair it learns at t
 step, before its update (:data:`Ahead`; their errors are eq 4's ε and the rows' errors):
 Πm's of ``M(t)`` is its advance over ``SM(t−1)``, Πs's and Πmotiv's read ``SM(t)``, and the
 weights and statistics they read change only in the learn. The warm-up's mirrored moves (one
-candidate) run eagerly. Compiled as :mod:`selfdev_torch.fast.compiled`'s
+candidate) run eagerly. With Elman or MLP devices every device prediction is made with the
+agents axis last, vectorised across agents (:mod:`selfdev_torch.fast.lanes`; the rollout there is
+:meth:`Actuation.anticipate`'s arithmetic); with GRU or LSTM devices it is the agent's code,
+compiled without SIMD (:data:`SCALAR`). Compiled as :mod:`selfdev_torch.fast.compiled`'s
 graphs are (``fullgraph``, shapes fixed, the guards skipped after the first call).
 """
 
@@ -34,7 +37,8 @@ from selfdev_torch.predictors.neural import NeuralPredictor
 from selfdev_torch.rng import _MASK32, _mix32, draw_bits, to_uniform
 from selfdev_torch.types import State, Tensor
 
-# the choice's kernels unvectorised: vectorised, their rounding depended on the population size
+# the traced choice's kernels (GRU, LSTM) unvectorised: vectorised in the (A, N, H) layout, their
+# rounding depended on the population size
 # (agent 1 of 3 got a reward 1 ulp from its run alone's, at step 25 of the test); one agent's
 # compiled step measured as fast either way (549 and 550 against 538 and 436 steps/s)
 # (its wrapper in C++, as the training graph's, measured 0.88x in one process beside main's code)

@@ -4,10 +4,13 @@ axis last, so that inductor's kernels vectorise across agents (fast/choice.py).
 In the ``(A, N, H)`` layout the products of :func:`selfdev_torch.predictors.neural.linear` sum
 over the last, contiguous axis: a kernel vectorises there (a 6- or 12-wide sum), or, as the
 choice's graph was compiled before this, not at all, since its rounding then depended on the
-population size. Here every tensor is ``(..., W)``: its features first, the agents last, padded
-with zeros to ``W``, a multiple of :data:`LANES`. Each agent is one lane of a vector: its sums
-run over the features in the same order at any population size, and the padding leaves no
-agent in a partial vector, so agent i of a population is its run alone bit for bit (a test).
+population size. Here the agents are padded with zeros to ``W``, a multiple of :data:`LANES`,
+and every tensor is ``(B, ..., L)``: ``B = W / L`` blocks of ``L = LANES`` agents, the agents
+of a block last (a block's weights stay in cache while its candidates are rolled out: all
+agents last, ``(..., W)``, measured twice as slow at 1,024 agents). Each agent is one lane of
+a vector: its sums run over the features in the same order at any population size, and the
+padding leaves no agent in a partial vector, so agent i of a population is its run alone bit
+for bit (tests/test_fast_compiled.py, 3 and 20 agents).
 
 The same arithmetic as the agent's code (eq 15's rollout, :meth:`Actuation.anticipate`; the
 devices' standardisation, warm-up tie and clipping to ``[0, 1]``; eq 11's reward), in another
@@ -55,9 +58,9 @@ def agents(t: Tensor | None, count: int) -> Any:
 
 
 class Packed:
-    """What the lanes read, made before the graph as one tensor ``(n, W)``: each device's weights
-    and statistics, the states, ``S(t)``, ``Motiv(t)`` and ``SM(t−1)``, each agent's a column,
-    zeros past them. In the graph its parts are views (:meth:`unpack`); a transpose made in the
+    """What the lanes read, made before the graph as one tensor ``(B, n, L)``: each device's
+    weights and statistics, the states, ``S(t)``, ``Motiv(t)`` and ``SM(t−1)``, each agent's a
+    lane, zeros past them. In the graph its parts are views (:meth:`unpack`); a transpose made in the
     graph was fused into each kernel's loads, strided across agents (measured 2.6× slower)."""
 
     def __init__(self, agent: Any) -> None:
@@ -103,7 +106,7 @@ def _linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
 
 class Lane:
     """A device of the choice (:class:`selfdev_torch.fast.choice.Tied`) in lanes: its weights and
-    statistics as ``(..., W)``, its :meth:`Tied.predict` on ``x (N, D_in, W)``."""
+    statistics as ``(B, ..., L)``, its :meth:`Tied.predict` on ``x (B, N, D_in, L)``."""
 
     def __init__(
         self, tied: Any, weights: dict[str, Tensor], stats: dict[str, tuple[Tensor, Tensor]]
@@ -113,8 +116,8 @@ class Lane:
         self.tied = tied.tied
 
     def predict(self, x: Tensor, state: Tensor | None) -> tuple[Tensor, Tensor | None]:
-        """``x (N, D_in, W)``, a state ``(H, W)`` or ``(N, H, W)`` → the prediction
-        ``(N, D_out, W)`` (the warm-up's tie where tied) and the new state."""
+        """``x (B, N, D_in, L)``, a state ``(B, H, L)`` or ``(B, N, H, L)`` → the prediction
+        ``(B, N, D_out, L)`` (the warm-up's tie where tied) and the new state."""
         p, w = self.predictor, self.w
         if p.standardise and p.inputs == "running":
             x = (x - self.stats["x"][0][:, None]) / self.stats["x"][1][:, None]
@@ -167,8 +170,8 @@ def anticipate(  # noqa: PLR0913 (Actuation.anticipate's arguments, and the actu
 
 
 def ahead(device: Lane, x: Tensor, state: Tensor | None) -> tuple[Tensor, Tensor | None]:
-    """``device``'s prediction of one pair ``x (D_in, W)`` from ``state (H, W)``: ``(A, 1, D_out)``
-    (as :meth:`Tied.predict` gives it) and the state after it, both in lanes (``(1, D_out, W)``,
-    ``(H, W)``)."""
+    """``device``'s prediction of one pair ``x (B, D_in, L)`` from ``state (B, H, L)``, as
+    :meth:`Tied.predict` makes it, and the state after it, in lanes: ``(B, 1, D_out, L)`` and
+    ``(B, H, L)``."""
     y, after = device.predict(x[:, None], state)
     return y, None if after is None else after[:, 0]
