@@ -158,11 +158,18 @@ def test_the_choice_draws_in_the_graph_are_the_streams_own(make_cfg):
         assert torch.equal(salted.uniform(shape), twin.uniform(shape))
 
 
-def test_the_compiled_choice_is_the_eager_choice_run_uncompiled():
+@pytest.mark.parametrize("predictor", ["elman", "mlp", "gru"])
+def test_the_compiled_choice_is_the_eager_choice_run_uncompiled(predictor):
     """Random candidates, epsilon's draws and the mirrored warm-up moves (run eagerly) through the
     choice's graph code, step by step from the eager run's state: the eager step's rows and state
-    within float32 rounding, the actuation stream advanced as far."""
-    overrides = ["predictor=elman", "actuation=random", "actuation.candidates=25", "actuation.horizon=3"]
+    within float32 rounding, the actuation stream advanced as far. The Elman's and the MLP's
+    predictions are made in lanes (fast/lanes.py), the GRU's by the agent's own code."""
+    overrides = [
+        f"predictor={predictor}",
+        "actuation=random",
+        "actuation.candidates=25",
+        "actuation.horizon=3",
+    ]
     overrides += ["actuation.epsilon=0.2", "actuation.warmup_moves=mirrored", "predictor.warmup=10"]
     overrides += ["predictor.replay_batch=16"]
     eager = simulation_for(*_built(overrides, 25, 3, "auto"))
@@ -258,9 +265,12 @@ def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch, threa
 
 
 @pytest.mark.slow
-def test_a_compiled_population_agent_equals_its_run_alone():
-    """The kernels do not round an agent's numbers by the population size: bit for bit."""
-    assert_population_equals_alone(SHORT, "true")
+@pytest.mark.parametrize(("agents", "checked"), [(3, (0, 1, 2)), (20, (0, 17, 19))])
+def test_a_compiled_population_agent_equals_its_run_alone(agents, checked):
+    """The kernels do not round an agent's numbers by the population size: bit for bit. The
+    choice's kernels vectorise across agents (fast/lanes.py): 3 agents and one fill one vector of
+    16 lanes, 20 agents two (agents 17 and 19 in the second)."""
+    assert_population_equals_alone(SHORT, "true", agents=agents, checked=checked)
 
 
 def _figures(compile_value: str, agents: int, steps: int, seed: int) -> robustness.Result:
