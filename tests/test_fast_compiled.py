@@ -158,7 +158,7 @@ def test_the_choice_draws_in_the_graph_are_the_streams_own(make_cfg):
         assert torch.equal(salted.uniform(shape), twin.uniform(shape))
 
 
-@pytest.mark.parametrize("predictor", ["elman", "mlp", "gru"])
+@pytest.mark.parametrize("predictor", ["elman", "mlp", pytest.param("gru", marks=pytest.mark.slow)])
 def test_the_compiled_choice_is_the_eager_choice_run_uncompiled(predictor):
     """Random candidates, epsilon's draws and the mirrored warm-up moves (run eagerly) through the
     choice's graph code, step by step from the eager run's state: the eager step's rows and state
