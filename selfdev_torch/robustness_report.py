@@ -94,12 +94,25 @@ SHORTFALLS = {
         "agents under 20% at a limit, but both_sides falls (51/64, 26/32): whatever frees the head "
         "weakens the pull that also brings it back toward zero, and the head random-walks."
     ),
+    ("predictability", "both_sides"): (
+        "A head that leaves the limits random-walks. Away from zero the argmax steps (the most "
+        "predictable command) move it outward by 0.06–0.08° a step on average and the tied steps (a "
+        "random choice) inward by 0.13°, so no mean pull brings it back (docs/comparison/"
+        "online_training.md), and a random walk from zero spends under 10% or over 90% of its time on "
+        "one side in about 40% of runs (the arcsine law; a random head, epsilon 1: 19 of 32 both sides "
+        "over 1500 steps, seeds 5000–8000). The check sits at its target's edge: 28 of 32 on this "
+        "machine, 29 of 32 in the committed run before, made on another CPU."
+    ),
     ("familiarity", "covers_pan_range"): (
         "Seeking increases of F rewards repeating a recent transition, and a constant command repeats "
         "one discretised transition while the head crosses a bin, so the head sweeps one way until a "
         "limit. There no command pushes any more, but standing still repeats one transition exactly, "
         "and a move away makes F fall, then rise again on the way back: the limits stay the most "
         "familiar places, and coverage stops growing after the first sweeps."
+    ),
+    ("familiarity", "not_at_limit"): (
+        "The same pull as covers_pan_range: the limits stay the most familiar places, so every agent "
+        "spends over a fifth of the second half pressed on one."
     ),
     ("aibo", "not_at_limit"): (
         "Pressed on a limit, the head keeps the brightest point still in the image (often at its "
