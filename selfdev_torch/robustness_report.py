@@ -100,8 +100,7 @@ SHORTFALLS = {
         "random choice) inward by 0.13°, so no mean pull brings it back (docs/comparison/"
         "online_training.md), and a random walk from zero spends under 10% or over 90% of its time on "
         "one side in about 40% of runs (the arcsine law; a random head, epsilon 1: 19 of 32 both sides "
-        "over 1500 steps, seeds 5000–8000). The check sits at its target's edge: 28 of 32 on this "
-        "machine, 29 of 32 in the committed run before, made on another CPU."
+        "over 1500 steps, seeds 5000–8000)."
     ),
     ("familiarity", "covers_pan_range"): (
         "Seeking increases of F rewards repeating a recent transition, and a constant command repeats "
