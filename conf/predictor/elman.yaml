@@ -44,7 +44,7 @@ context: kept         # kept: the recurrent state after a pair, as computed befo
 replay: 500           # pairs kept (with their recurrent state) for replay; 0: none (200 tracked 0/8)
 replay_updates: 8     # extra optimizer steps per learned pair, each on replay_batch kept pairs (16: 0/8,
                       # and twice the time); on a prototype agent's stream the Elman's argmax regret
-                      # falls from 0.022 (plain training) to 0.006 (prototype 0.002)
+                      # falls from 0.019 (plain training) to 0.0022 (prototype 0.0020)
 replay_batch: 64      # pairs per extra step, drawn from the agent's own random stream
 warmup: 300           # pairs learned before predictions are used: until then all candidates tie.
                       # 50/100/500 tracked 2/8, 4/8, 1/8; with 100, 6/8 head_stability heads end at a
