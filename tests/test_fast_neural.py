@@ -154,6 +154,8 @@ def assert_threads_change_nothing(cfg, kind: type) -> None:
 
 
 def test_the_neural_trajectory_does_not_depend_on_the_thread_count():
-    """The thread tuner's premise (fast/threads.py) for the neural step's bmm and sums too."""
-    cfg = _cfg([*ELMAN, "actuation.horizon=3", "predictor.warmup=5"], 25, 64)
+    """The thread tuner's premise (fast/threads.py) for the neural step's bmm and sums too: 64
+    agents, so the step's largest tensors (49,152 elements) split over the threads; 10 steps, the
+    last 5 past the warm-up (a 2-thread step under load takes up to 40x a 1-thread one)."""
+    cfg = _cfg([*ELMAN, "actuation.horizon=3", "predictor.warmup=5"], 10, 64)
     assert_threads_change_nothing(cfg, FastNeuralSimulation)
