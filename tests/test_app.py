@@ -187,7 +187,9 @@ ELMAN = "predictor=elman predictor.replay_updates=2 predictor.replay_batch=8 pre
     ["predictor=prototype", pytest.param(ELMAN, marks=pytest.mark.slow), "actuation=random", "actuation=cem"],
 )
 def test_population_equals_agents_alone(override, tmp_path, make_cfg):
-    seed, steps, overrides = 7, 200, override.split()
+    # CEM's step is the dearest (48 anticipations in 3 refits): 60 steps (4.5 s -> 1.5 s), enough
+    # that a coupling of the agents' truncation near a limit shows
+    seed, steps, overrides = 7, 60 if override == "actuation=cem" else 200, override.split()
     population = run_to(tmp_path / "all", make_cfg(*overrides, f"seed={seed}", steps=steps, agents=3))
     for i in range(3):
         alone = run_to(tmp_path / f"{i}", make_cfg(*overrides, f"seed={seed + i}", steps=steps, agents=1))
