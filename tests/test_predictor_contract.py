@@ -97,13 +97,14 @@ def trained(name: str, out_dim: int, seed: int = 0):
 @pytest.mark.parametrize("device", list(OUT_DIMS))
 @pytest.mark.parametrize("name", list(CASES))
 def test_agents_are_independent(name, device):
-    """Agent 1 of a population seeded s equals a single agent seeded s + 1, exactly."""
+    """Agent 1 of a population seeded s equals a single agent seeded s + 1, exactly, over 10
+    steps: past TRAINING's warm-up (3) and its replay ring's first wrap (6), and BPTT 3's window."""
     out_dim, seed = OUT_DIMS[device], 11
     population = build(name, out_dim, seed=seed, agents=3)
     single = build(name, out_dim, seed=seed + 1, agents=1)
     assert_same(agent_slice(population.state_dict(), 1), single.state_dict())
-    xs, ys = data(20, 3, out_dim, seed=4)
-    queries = torch.rand(20, 3, 4, IN_DIM, generator=torch.Generator().manual_seed(5))
+    xs, ys = data(10, 3, out_dim, seed=4)
+    queries = torch.rand(10, 3, 4, IN_DIM, generator=torch.Generator().manual_seed(5))
     state_p, state_1 = population.initial_state(3), single.initial_state(1)
     for x, y, q in zip(xs, ys, queries, strict=True):
         pred_p, _ = population.predict(q, state_p)
