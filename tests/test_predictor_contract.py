@@ -87,11 +87,18 @@ def build(name: str, out_dim: int, seed: int = 0, agents: int = 1):
     return cls(agents, IN_DIM, out_dim, rng, torch.device("cpu"), **kwargs)
 
 
+_TRAINED: dict[tuple, tuple] = {}
+
+
 def trained(name: str, out_dim: int, seed: int = 0):
-    predictor = build(name, out_dim, seed=seed, agents=2)
-    xs, ys = data(15, 2, out_dim, seed=seed)
-    _, state = run_learn(predictor, xs, ys)
-    return predictor, state
+    """Case ``name`` (two agents) after 15 learns, and its state: trained once a session for
+    each (name, out_dim, seed), two tests use each; a deep copy each call."""
+    key = (name, out_dim, seed)
+    if key not in _TRAINED:
+        predictor = build(name, out_dim, seed=seed, agents=2)
+        xs, ys = data(15, 2, out_dim, seed=seed)
+        _TRAINED[key] = predictor, run_learn(predictor, xs, ys)[1]
+    return copy.deepcopy(_TRAINED[key])
 
 
 @pytest.mark.parametrize("device", list(OUT_DIMS))
