@@ -10,7 +10,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-import torch
+
+# before torch loads OpenMP: a thread waiting at a barrier sleeps instead of spinning. On a busy
+# 2-core machine the spinning of a 2-thread test burnt the CPU its partner thread waited for: the
+# thread-count trajectory test took 4.7-17 s of CPU spinning, 2.9-3.0 s sleeping (same results)
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+import torch  # noqa: E402
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
