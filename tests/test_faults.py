@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from omegaconf import OmegaConf
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from selfdev_torch import checkpoint, cli, sizes
@@ -70,18 +69,10 @@ def trajectory(path: Path) -> dict[str, np.ndarray]:
         return {key: data[key] for key in data.files}
 
 
-_UNINTERRUPTED: dict[str, dict[str, np.ndarray]] = {}
-
-
 def uninterrupted(overrides: list[str], folder: Path, steps: int = STEPS) -> dict[str, np.ndarray]:
-    """The same run, in this process, never interrupted: run once a session for each config
-    (five tests compare with two configs), a copy of its arrays each call."""
-    cfg = cli.compose_config([*overrides, *SMALL, f"steps={steps}", f"checkpoint.every={EVERY}"])
-    key = OmegaConf.to_yaml(cfg)
-    if key not in _UNINTERRUPTED:
-        run(cfg, folder)
-        _UNINTERRUPTED[key] = trajectory(folder / "trajectory.npz")
-    return {name: array.copy() for name, array in _UNINTERRUPTED[key].items()}
+    """The same run, in this process, never interrupted."""
+    run(cli.compose_config([*overrides, *SMALL, f"steps={steps}", f"checkpoint.every={EVERY}"]), folder)
+    return trajectory(folder / "trajectory.npz")
 
 
 def assert_identical(got: dict[str, np.ndarray], want: dict[str, np.ndarray]) -> None:
