@@ -87,23 +87,31 @@ def build(name: str, out_dim: int, seed: int = 0, agents: int = 1):
     return cls(agents, IN_DIM, out_dim, rng, torch.device("cpu"), **kwargs)
 
 
+_TRAINED: dict[tuple, tuple] = {}
+
+
 def trained(name: str, out_dim: int, seed: int = 0):
-    predictor = build(name, out_dim, seed=seed, agents=2)
-    xs, ys = data(15, 2, out_dim, seed=seed)
-    _, state = run_learn(predictor, xs, ys)
-    return predictor, state
+    """Case ``name`` (two agents) after 15 learns, and its state: trained once a session for
+    each (name, out_dim, seed), two tests use each; a deep copy each call."""
+    key = (name, out_dim, seed)
+    if key not in _TRAINED:
+        predictor = build(name, out_dim, seed=seed, agents=2)
+        xs, ys = data(15, 2, out_dim, seed=seed)
+        _TRAINED[key] = predictor, run_learn(predictor, xs, ys)[1]
+    return copy.deepcopy(_TRAINED[key])
 
 
 @pytest.mark.parametrize("device", list(OUT_DIMS))
 @pytest.mark.parametrize("name", list(CASES))
 def test_agents_are_independent(name, device):
-    """Agent 1 of a population seeded s equals a single agent seeded s + 1, exactly."""
+    """Agent 1 of a population seeded s equals a single agent seeded s + 1, exactly, over 10
+    steps: past TRAINING's warm-up (3) and its replay ring's first wrap (6), and BPTT 3's window."""
     out_dim, seed = OUT_DIMS[device], 11
     population = build(name, out_dim, seed=seed, agents=3)
     single = build(name, out_dim, seed=seed + 1, agents=1)
     assert_same(agent_slice(population.state_dict(), 1), single.state_dict())
-    xs, ys = data(20, 3, out_dim, seed=4)
-    queries = torch.rand(20, 3, 4, IN_DIM, generator=torch.Generator().manual_seed(5))
+    xs, ys = data(10, 3, out_dim, seed=4)
+    queries = torch.rand(10, 3, 4, IN_DIM, generator=torch.Generator().manual_seed(5))
     state_p, state_1 = population.initial_state(3), single.initial_state(1)
     for x, y, q in zip(xs, ys, queries, strict=True):
         pred_p, _ = population.predict(q, state_p)
