@@ -28,6 +28,7 @@ from typing import Any, NamedTuple
 import torch
 from torch._higher_order_ops.scan import scan
 
+from selfdev_torch.fast import lanes
 from selfdev_torch.fast.cells import forward
 from selfdev_torch.fast.neural import Pair, _inputs, _targets, clipped, draws, replays
 from selfdev_torch.predictors.base import Devices
@@ -108,6 +109,9 @@ class CompiledTraining:
         self.shapes = [[tuple(w.shape) for w in p.params.values()] for p in predictors]
         # on CUDA the loop is unrolled: a graph with a loop is not captured as a CUDA graph
         self.unrolled = predictors.m.device.type == "cuda"
+        # Elman or MLP devices: the replay loop's carry and batches in lanes (fast/lanes.py), each
+        # agent a vector lane
+        self.lanes = lanes.width(predictors.m.agents) if lanes.trains(predictors) else 0
         self.train = _compile(self._train, predictors.m.device, **TRAINING_OPTIONS)
         self.checked = 0  # the threads of its call with its guards on the run's tensors (_checked)
         # Adam's step counts, one 0-d tensor per weight as torch.optim.Adam keeps them, as views of
@@ -138,8 +142,10 @@ class CompiledTraining:
             grads = clipped(p, forward(p, x, args["state"], weights), target, weights)
             _adam_(self.hyper[d], args, grads, sizes[0], roots[0])
             if args["memory"] is not None:  # each device's updates as many as the longest's (repeated)
-                replay = (_rows(p, p.rng._key, salt, kept).movedim(1, 0), sizes[1:], roots[1:])
-                replayed[d] = [_padded(x, longest) for x in replay]
+                rows = _rows(p, p.rng._key, salt, kept)
+                batches: tuple[Tensor, ...] = (rows.movedim(1, 0),)  # in lanes: the batches (_batches)
+                batches = self._batches(p, rows, args["memory"], stats[-1]) if self.lanes else batches
+                replayed[d] = [_padded(x, longest) for x in (*batches, sizes[1:], roots[1:])]
         if replayed:
             self._replays(devices, stats, replayed, longest)
         return stats
@@ -147,17 +153,31 @@ class CompiledTraining:
     def _replays(self, devices: list[dict[str, Any]], stats: list, replayed: dict, longest: int) -> None:
         """The replay updates of the devices ``replayed``, a loop in the graph (class doc)."""
         index = torch.arange(longest, device=self.predictors.m.device)
-        carry = [torch.stack([_flat(devices[d][key]) for key in MOMENTS]) for d in replayed]
-        widths = [c.shape[-1] for c in carry]
+        carry = [torch.stack([self._in(_flat(devices[d][key])) for key in MOMENTS]) for d in replayed]
+        widths = [c.shape[2] for c in carry]  # (3, A, n), or in lanes (3, A / L, n, L)
         final = _loop(
             lambda c, x: self._replay(devices, stats, list(replayed), widths, c, x),
-            torch.cat(carry, -1),
+            torch.cat(carry, 2),
             (index, list(replayed.values())),
             unrolled=self.unrolled,
         )
-        for d, moments in zip(replayed, final.split(widths, -1), strict=True):
+        for d, moments in zip(replayed, final.split(widths, 2), strict=True):
             for key, flat in zip(MOMENTS, moments, strict=True):
+                flat = lanes.agents(flat, self.predictors.m.agents) if self.lanes else flat
                 torch._foreach_copy_(devices[d][key], _unflat(flat, self.shapes[d]))
+
+    def _in(self, t: Tensor) -> Tensor:
+        """``t (A, ...)`` as the replay loop holds it: in lanes where they apply (a copy)."""
+        return lanes.to_lanes(t, self.lanes).contiguous() if self.lanes else t
+
+    def _batches(self, p: NeuralPredictor, rows: Tensor, memory: Tensor, stats: Any) -> tuple[Tensor, ...]:
+        """The replay batches at ``rows (A, U, B)`` of the ring, standardised (:func:`draws`), in
+        lanes, the updates first: inputs, targets (and states) ``(U, A / L, B, D, L)``. Gathered
+        before the loop: gathered in the loop's body, each update's batch to lanes, the training
+        graph measured 1.5x slower at 1,024 agents."""
+        batches = draws(p, rows, memory, stats)
+        parts = [torch.stack(part, 1) for part in list(zip(*batches, strict=True)) if part[0] is not None]
+        return tuple(self._in(part).movedim(1, 0).contiguous() for part in parts)
 
     def _replay(
         self, devices: list, stats: list, active: list[int], widths: list[int], carry: Tensor, x: tuple
@@ -166,22 +186,31 @@ class CompiledTraining:
         A device with fewer replay updates than the longest keeps its weights past its own."""
         index, per_device = x
         moments = []
-        for d, before, (row, size, root) in zip(active, carry.split(widths, -1), per_device, strict=True):
-            batch = draws(self.predictors[d], row[:, None], devices[d]["memory"], stats[d])[0]
+        for d, before, (*batch, size, root) in zip(active, carry.split(widths, 2), per_device, strict=True):
+            if not self.lanes:  # the update's batch gathered here (in lanes, before the loop)
+                batch = draws(self.predictors[d], batch[0][:, None], devices[d]["memory"], stats[d])[0]
             after = self._update(d, batch, before, size, root)
             if self.updates[d] < max(self.updates):
                 after = torch.where(index >= self.updates[d], before, after)
             moments.append(after)
-        return torch.cat(moments, -1), index.clone()
+        return torch.cat(moments, 2), index.clone()
 
     def _update(self, d: int, batch: tuple, moments: Tensor, size: Tensor, root: Tensor) -> Tensor:
         """One update of device ``d`` on ``batch``: forward, hand gradient, clip, Adam(W), on
         its weights and moments ``(3, A, n)``; returns the new ones."""
         p = self.predictors[d]
-        weights = dict(zip(p.params, _unflat(moments[0], self.shapes[d]), strict=True))
-        inputs, targets, before = batch
-        grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
-        return _adam(self.hyper[d], moments, _flat(grads), size, root)
+        if not self.lanes:
+            weights = dict(zip(p.params, _unflat(moments[0], self.shapes[d]), strict=True))
+            inputs, targets, before = batch
+            grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
+            return _adam(self.hyper[d], moments, _flat(grads), size, root)
+        shapes = [(moments.shape[1], *shape[1:], lanes.LANES) for shape in self.shapes[d]]
+        weights = dict(zip(p.params, _unflat(moments[0], shapes, 1), strict=True))
+        inputs, targets, *before = batch
+        cache = lanes.forward(p, inputs, before[0] if before else None, weights)
+        grads = lanes.gradients(p, cache, targets, weights)
+        flat = torch.cat([g.reshape(g.shape[0], -1, lanes.LANES) for g in grads], 1)
+        return _adam(self.hyper[d], moments, flat, size, root)
 
     def warm(self) -> None:
         """Compiles the graph on placeholders of the run's shapes (nothing of the run changes)."""
@@ -242,9 +271,10 @@ def _flat(tensors: list[Tensor]) -> Tensor:
     return torch.cat([t.detach().reshape(t.shape[0], -1) for t in tensors], -1)
 
 
-def _unflat(flat: Tensor, shapes: list[tuple[int, ...]]) -> list[Tensor]:
-    """:func:`_flat` undone: views of ``flat (A, n)`` of the ``shapes`` ``(A, ...)``."""
-    parts = flat.split([math.prod(shape[1:]) for shape in shapes], -1)
+def _unflat(flat: Tensor, shapes: list[tuple[int, ...]], axis: int = -1) -> list[Tensor]:
+    """:func:`_flat` undone: views of ``flat (A, n)`` of the ``shapes`` ``(A, ...)``; in lanes,
+    ``flat (A / L, n, L)`` split on ``axis`` 1 into ``(A / L, ..., L)``."""
+    parts = flat.split([math.prod(shape[1:]) // (shape[-1] if axis == 1 else 1) for shape in shapes], axis)
     return [part.view(shape) for part, shape in zip(parts, shapes, strict=True)]
 
 

@@ -175,3 +175,62 @@ def ahead(device: Lane, x: Tensor, state: Tensor | None) -> tuple[Tensor, Tensor
     ``(B, H, L)``."""
     y, after = device.predict(x[:, None], state)
     return y, None if after is None else after[:, 0]
+
+
+# ---- the training's replay updates in lanes (fast/compiled.py's loop) ----
+
+
+def trains(predictors: Any) -> bool:
+    """Whether the training's replay updates have a lanes form: Elman or MLP devices."""
+    return {type(p) for p in predictors} <= {Elman, MLP}
+
+
+def forward(p: Any, x: Tensor, state: Tensor | None, w: dict[str, Tensor]) -> tuple[Tensor, ...]:
+    """:func:`selfdev_torch.fast.cells.forward` in lanes: ``x (B, N, D_in, L)``, the state
+    ``(B, N, H, L)`` (an MLP's ``None``), the weights ``(B, ..., L)``; ``(y, inputs, ...)``."""
+    if isinstance(p, Elman):
+        assert state is not None
+        pre = _linear(x, w["weight_ih"], w["bias_ih"]) + _linear(state, w["weight_hh"], w["bias_hh"])
+        h = torch.tanh(pre)
+        return _linear(h, w["weight_out"], w["bias_out"]), x, state, h
+    activations = [x]
+    for i in range(p.layers):
+        activations.append(torch.tanh(_linear(activations[-1], w[f"weight_{i}"], w[f"bias_{i}"])))
+    return _linear(activations[-1], w["weight_out"], w["bias_out"]), *activations
+
+
+def gradients(p: Any, cache: tuple[Tensor, ...], target: Tensor, w: dict[str, Tensor]) -> list[Tensor]:
+    """:func:`selfdev_torch.fast.cells.gradients` (``½·mean((y − target)²)``'s, by hand) in
+    lanes, each agent's clipped to norm ``p.clip`` as :func:`selfdev_torch.fast.neural.clipped`
+    does: ``(B, ..., L)`` per weight, in ``p.params``' order."""
+    y = cache[0]
+    dy = (y - target) * (1.0 / (y.shape[1] * y.shape[2]))
+    grads = {"weight_out": _weight(cache[-1], dy), "bias_out": dy.sum(1)}
+    delta = _back(dy, w["weight_out"])
+    if isinstance(p, Elman):
+        _, x, h0, h = cache
+        delta = torch.ops.aten.tanh_backward(delta, h)
+        grads.update(weight_ih=_weight(x, delta), weight_hh=_weight(h0, delta))
+        grads.update(bias_ih=delta.sum(1), bias_hh=delta.sum(1))
+    else:
+        for i in reversed(range(p.layers)):
+            delta = torch.ops.aten.tanh_backward(delta, cache[i + 2])
+            grads[f"weight_{i}"], grads[f"bias_{i}"] = _weight(cache[i + 1], delta), delta.sum(1)
+            if i > 0:
+                delta = _back(delta, w[f"weight_{i}"])
+    out = [grads[name] for name in w]
+    if p.clip > 0.0:  # neural.clip_scale's, per lane
+        squares = sum(g.flatten(1, -2).square().sum(1) for g in out)
+        scale = (p.clip / (squares.sqrt() + 1e-12)).clamp_max(1.0)  # type: ignore[union-attr]
+        out = [g * scale.view(scale.shape[0], *[1] * (g.dim() - 2), LANES) for g in out]
+    return out
+
+
+def _weight(x: Tensor, delta: Tensor) -> Tensor:
+    """``∂W`` of :func:`_linear` for ``delta (B, N, D_out, L)``: ``(B, D_out, D_in, L)``."""
+    return (delta[:, :, :, None] * x[:, :, None]).sum(1)
+
+
+def _back(delta: Tensor, weight: Tensor) -> Tensor:
+    """``∂x`` of :func:`_linear`: ``delta (B, N, D_out, L)`` through ``weight (B, D_out, D_in, L)``."""
+    return (delta[:, :, :, None] * weight[:, None]).sum(2)
