@@ -92,7 +92,8 @@ class CompiledTraining:
     the devices in lockstep. The loop carries the replaying devices' weights and Adam's moments
     as one tensor ``(3, A, n)`` (:func:`_flat`; the body allocates each output, and a carry of
     54 weight tensors made the allocations its largest cost); they are written back in place at
-    the end.
+    the end. With Elman or MLP devices the loop runs in lanes (:mod:`selfdev_torch.fast.lanes`:
+    each agent a vector lane; the carry ``(3, A / L, n, L)``, the batches gathered before it).
 
     Per device it takes (:func:`_device_args`): the pair's standardised input ``x (A, 1, D_in)``
     (the eager forward's), its raw input and target and its ``state``, the statistics' mean and
