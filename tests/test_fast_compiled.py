@@ -128,6 +128,7 @@ def test_adams_step_counts_go_on_from_a_loaded_optimizers(make_cfg):
 NETWORKS = [
     "elman",
     "uneven",
+    "elman, clipped, refreshed context, Πmotiv's own betas and eps",  # the lanes' clip (fast/lanes.py)
     *(
         pytest.param(n, marks=pytest.mark.slow)
         for n in ("lstm, AdamW", "mlp, 2 layers, AdamW, running inputs")
