@@ -36,8 +36,7 @@ LANES = 16
 
 def applies(agent: Any) -> bool:
     """Whether the choice's devices and reward have a lanes form: Elman or MLP, eq 11's reward."""
-    kinds = {type(p) for p in agent.predictors}
-    return kinds <= {Elman, MLP} and type(agent.actuation.reward) is Reward
+    return trains(agent.predictors) and type(agent.actuation.reward) is Reward
 
 
 def width(agents: int) -> int:
@@ -123,17 +122,9 @@ class Lane:
             x = (x - self.stats["x"][0][:, None]) / self.stats["x"][1][:, None]
         elif p.standardise:
             x = (x - 0.5) * SQRT_12
-        if isinstance(p, Elman):
-            assert state is not None
-            h0 = state if state.dim() == 4 else state[:, None]
-            state = torch.tanh(
-                _linear(x, w["weight_ih"], w["bias_ih"]) + _linear(h0, w["weight_hh"], w["bias_hh"])
-            )
-            y = _linear(state, w["weight_out"], w["bias_out"])
-        else:
-            for i in range(p.layers):
-                x = torch.tanh(_linear(x, w[f"weight_{i}"], w[f"bias_{i}"]))
-            y = _linear(x, w["weight_out"], w["bias_out"])
+        h0 = None if state is None else state if state.dim() == 4 else state[:, None]
+        y, *cache = forward(p, x, h0, w)
+        state = cache[-1] if isinstance(p, Elman) else None  # the new hidden state
         if p.standardise:
             y = y * self.stats["y"][1][:, None] + self.stats["y"][0][:, None]
         return torch.where(self.tied, self.tie[:, None], y), state
