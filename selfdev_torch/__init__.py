@@ -9,6 +9,13 @@ import os
 # reads it at its first product, so it is set before torch runs one (a value of the user's stays).
 os.environ.setdefault("MKL_CBWR", "AUTO,STRICT")
 
+# transparent huge pages for torch's CPU buffers of 2 MB or more (c10 madvises them when this is
+# set, read at its first such allocation, so set on import; a value of the user's stays): at 1,024
+# agents the replay batches are ~150 MB allocated, page-faulted in and freed at every step, their
+# rows gathered from ~150 MB of rings at random; with 4 KB pages the compiled training graph
+# measured 1.27-1.30x slower (docs/speed.md). The same numbers: only the pages change
+os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
+
 from selfdev_torch.runs import Run, load_run  # noqa: E402
 
 __version__ = "0.1.0"

@@ -5,6 +5,10 @@ eagerly with one line; the ``compile`` key and ``compile_s``."""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -404,3 +408,29 @@ def test_pis_search_serves_pim_at_the_next_step_where_its_memory_is_alike(
     for _ in range(5):
         simulation.step()
     assert calls == [(2, 49, 6), *[(2, 1, 6)] * (searches - 1)] * 5
+
+
+HUGE = "/sys/kernel/mm/transparent_hugepage/enabled"
+
+
+@pytest.mark.skipif(not Path(HUGE).exists(), reason="no transparent huge pages (Linux only)")
+def test_the_import_gives_torchs_large_buffers_huge_pages():
+    """Importing selfdev_torch sets THP_MEM_ALLOC_ENABLE before torch's first large buffer (a
+    value of the user's stays), so buffers of 2 MB or more, as the replay batches and rings,
+    are backed by huge pages where the kernel offers them (docs/speed.md)."""
+    code = (
+        "import os, selfdev_torch, torch; x = torch.ones(1 << 26, dtype=torch.uint8); "
+        "huge = [int(l.split()[1]) for l in open('/proc/self/smaps_rollup') if l.startswith('AnonHuge')]; "
+        "print(os.environ['THP_MEM_ALLOC_ENABLE'], huge[0])"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "THP_MEM_ALLOC_ENABLE"}
+
+    def child(**extra: str) -> list[str]:
+        out = subprocess.run([sys.executable, "-c", code], env={**env, **extra}, capture_output=True)
+        return out.stdout.decode().split()
+
+    value, huge = child()
+    assert value == "1"
+    if "[never]" not in Path(HUGE).read_text():
+        assert int(huge) >= 32 << 10  # at least half of the 64 MB buffer in 2 MB pages
+    assert child(THP_MEM_ALLOC_ENABLE="0")[0] == "0"
