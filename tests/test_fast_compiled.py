@@ -16,6 +16,7 @@ import os
 import numpy as np
 import pytest
 import torch
+from test_fast import assert_identical, simulate
 from test_fast_neural import ELMAN, PLAIN, _cfg, assert_population_equals_alone  # tests/test_fast_neural.py
 
 from selfdev_torch import fast, robustness
@@ -197,7 +198,19 @@ def test_compile_auto_compiles_only_runs_long_enough_to_repay_it(make_cfg, value
     agent, env, _ = build(cfg)
     simulation = simulation_for(cfg, agent, env)
     assert type(simulation) is FastNeuralSimulation and simulation.step_kind == kind
-    assert simulation.most_threads == (1 if kind == "compiled" else None)  # compiled: one thread
+
+
+@pytest.mark.parametrize(("predictor", "counts"), [("elman", (1, 2)), ("mlp", (1, 2)), ("gru", (1,))])
+def test_a_compiled_run_compiles_for_one_thread_and_its_threads_where_it_runs_in_lanes(
+    make_cfg, one_thread, predictor, counts
+):
+    """The lanes' kernels give the same numbers at any thread count (the slow tests below), so
+    the tuner may choose 2 threads; the GRU's scalar choice split sums over them: one thread."""
+    cfg = make_cfg(f"predictor={predictor}", "threads=2", agents=2, steps=10)
+    cfg.compile = "true"
+    simulation = simulation_for(cfg, *build(cfg)[:2])
+    assert simulation.choice.counts == simulation.training.counts == counts
+    assert simulation.most_threads == (None if len(counts) > 1 else 1)
 
 
 # ---- compiled (slow: each configuration compiles, minutes cold, seconds from the cache) ----
@@ -245,7 +258,8 @@ def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch, threa
     with the guards evaluated at every call, a run across the warm-up's end compiles nothing
     after its first step (recompiling is an error from then on), so all compiling falls in
     ``compile_s``. With ``threads=2`` too, under a thread tuner that would try 2 threads every
-    few steps (a graph is compiled for a thread count): the compiled step runs one thread."""
+    few steps: both thread counts are compiled in the first step, and the tuner switches between
+    them."""
     monkeypatch.setattr(compiled, "_checked", lambda checked: contextlib.nullcontext())
     monkeypatch.setattr(run_module, "ThreadTuner", EagerTuner)
     cfg, agent, env = _built([*SHORT, "seed=3", f"threads={threads}"], 60, 2, "true")
@@ -262,16 +276,28 @@ def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch, threa
             )  # the training's first real call, the warm-up's end
     finally:
         torch.set_num_threads(1)
-    assert simulation.training.checked and used == [1] * 60
+    assert simulation.training.checked == set(used) == {1, threads}
+    assert used[3:6] == [threads] * 3  # the tuner's trial (the compiled graphs' count)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("agents", "checked"), [(3, (0, 1, 2)), (20, (0, 17, 19))])
-def test_a_compiled_population_agent_equals_its_run_alone(agents, checked):
+@pytest.mark.parametrize(
+    ("agents", "checked", "threads"), [(3, (0, 1, 2), 1), (20, (0, 17, 19), 1), (20, (0, 17, 19), 2)]
+)
+def test_a_compiled_population_agent_equals_its_run_alone(one_thread, agents, checked, threads):
     """The kernels do not round an agent's numbers by the population size: bit for bit. The
     choice's kernels vectorise across agents (fast/lanes.py): 3 agents and one fill one vector of
-    16 lanes, 20 agents two (agents 17 and 19 in the second)."""
-    assert_population_equals_alone(SHORT, "true", agents=agents, checked=checked)
+    16 lanes, 20 agents two (agents 17 and 19 in the second); with 2 threads too."""
+    assert_population_equals_alone([*SHORT, f"threads={threads}"], "true", agents=agents, checked=checked)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("overrides", "agents"), [(SHORT, 1), (SHORT, 20), ([*SHORT, *PLAIN], 20)])
+def test_a_compiled_run_is_the_same_at_one_and_two_threads(one_thread, overrides, agents):
+    """The thread tuner's choice does not change the numbers: the lanes' kernels split no agent's
+    sum over threads (threads_of), every row and the state after 40 steps bit for bit."""
+    runs = [simulate(_cfg([*overrides, "seed=5", f"threads={n}"], 40, agents), "true") for n in (1, 2)]
+    assert_identical(runs[0][1:], runs[1][1:])
 
 
 def _figures(compile_value: str, agents: int, steps: int, seed: int) -> robustness.Result:

@@ -30,7 +30,7 @@ from torch.utils._pytree import tree_map
 from selfdev_torch.actuation import GridCandidates, RandomCandidates
 from selfdev_torch.agent import Agent
 from selfdev_torch.fast import lanes
-from selfdev_torch.fast.compiled import _compile
+from selfdev_torch.fast.compiled import _compile, at_counts
 from selfdev_torch.fast.neural import choose
 from selfdev_torch.predictors.base import Devices, squeeze_state
 from selfdev_torch.predictors.neural import NeuralPredictor
@@ -89,15 +89,15 @@ class CompiledChoice:
     """Πm's advance and :meth:`Agent.choose` as one graph (module doc); returns the normalised
     ``M(t)`` and its ``R``, as :meth:`Agent.choose` does."""
 
-    def __init__(self, agent: Agent) -> None:
-        self.agent, self.draws = agent, draws(agent)
+    def __init__(self, agent: Agent, counts: tuple[int, ...] = (1,)) -> None:
+        self.agent, self.draws, self.counts = agent, draws(agent), counts
         generator = agent.actuation.generator
         if isinstance(generator, GridCandidates):  # moved once, here: the graph then reads it
             generator.grid = generator.grid.to(agent.device)
         # Elman or MLP devices: their predictions with the agents last, vectorised (fast/lanes.py)
         self.packed = lanes.Packed(agent) if lanes.applies(agent) else None
         self.compiled = _compile(self._choose, agent.device, **({} if self.packed else SCALAR))
-        self.checked = 0  # the threads of its call with its guards (compiled._checked, stance)
+        self.checked: set[int] = set()  # the threads of its calls with its guards (compiled._checked, stance)
 
     def __call__(self) -> tuple[Tensor, Tensor, Ahead | None]:
         a = self.agent
@@ -111,8 +111,12 @@ class CompiledChoice:
             # clip_to_reach's cached mask is traced as a plain function: the same tensor
             warnings.filterwarnings("ignore", "Dynamo detected a call to a `functools.lru_cache`")
             packed = None if self.packed is None else self.packed(a, previous)  # type: ignore[arg-type]
-            chosen = self.compiled(a.s, a.motiv, previous, seen, tuple(a.states), a.rng._key, packed)
-        self.checked = torch.get_num_threads()
+            args = (a.s, a.motiv, previous, seen, tuple(a.states), a.rng._key, packed)
+            if not self.checked:  # the first step: compiled at the other thread counts too (a pure graph)
+                at_counts(self.counts, lambda: self.compiled(*args))
+                self.checked.update(self.counts)
+            chosen = self.compiled(*args)
+        self.checked.add(torch.get_num_threads())
         if a.device.type == "cuda":  # CUDA graphs' outputs are overwritten by the next call
             chosen = tree_map(torch.clone, chosen)
         return chosen

@@ -61,18 +61,19 @@ def _compile(function: Any, device: torch.device, **options: Any) -> Any:
     return torch.compile(function, fullgraph=True, dynamic=False, options={**CPU_OPTIONS, **options})
 
 
-def _checked(checked: int) -> contextlib.AbstractContextManager:
+def _checked(checked: set[int]) -> contextlib.AbstractContextManager:
     """The stance of a run's graph calls: with dynamo's guards (each input's size, stride, dtype,
-    the constants read) until the run's graphs have been called once with them at the present
-    thread count (``checked``: the thread count of that call, 0 before it), then without
-    (``skip_guard_eval_unsafe``; only guards that tell cached graphs apart run, so runs of other
-    shapes in the process still get their own). Safe because nothing a guard checks changes
-    during a run (the threads neither: a compiled run uses one, fast/neural.py; a change of them
-    recompiled, an error without the guards; a count not yet called at runs with the guards, so
-    it compiles instead): shapes are fixed and the warm-up's tie is a tensor
-    (a test runs a compiled run across the warm-up's end with recompiling an error). Measured
-    about 5% faster for one agent."""
-    if checked != torch.get_num_threads():
+    the constants read, the thread count) until the run's graphs have been called once with them
+    at the present thread count (``checked``: the thread counts of those calls), then without
+    (``skip_guard_eval_unsafe``; only guards that tell cached graphs apart run, and the thread
+    count is always checked, so the graph compiled for the present count is the one called, and
+    runs of other shapes in the process still get their own). Safe because nothing a guard
+    checks changes during a run but the thread count, whose graphs are all compiled in the first
+    step (:func:`at_counts`; a count not yet called runs with the guards, so it would compile
+    instead of failing): shapes are fixed and the warm-up's tie is a tensor (a test runs a
+    compiled run across the warm-up's end and the tuner's thread changes with recompiling an
+    error). Measured about 5% faster for one agent."""
+    if torch.get_num_threads() not in checked:
         return contextlib.nullcontext()
     return torch.compiler.set_stance(skip_guard_eval_unsafe=True)
 
@@ -81,7 +82,20 @@ def stance(*graphs: Any) -> contextlib.AbstractContextManager:
     """The stance of a step's calls of ``graphs``, set once for them all (:func:`_checked`:
     without the guards once each was called with them; each stance set and reset costs about as
     much as a small op's call, in Python): the graphs' calls themselves set none."""
-    return _checked(min(graph.checked for graph in graphs))
+    return _checked(set.intersection(*(graph.checked for graph in graphs)))
+
+
+def at_counts(counts: tuple[int, ...], call: Any) -> None:
+    """``call()`` at each thread count of ``counts``, the present count restored after: dynamo
+    guards the thread count (inductor's kernels are compiled for one), so each count the thread
+    tuner may choose is compiled here, in the first step, and none inside the timed steps."""
+    present = torch.get_num_threads()
+    try:
+        for count in counts:
+            torch.set_num_threads(count)
+            call()
+    finally:
+        torch.set_num_threads(present)
 
 
 class CompiledTraining:
@@ -101,7 +115,7 @@ class CompiledTraining:
     tensor of the counts the eager learn keeps in Python (:func:`_numbers`).
     """
 
-    def __init__(self, predictors: Devices) -> None:
+    def __init__(self, predictors: Devices, counts: tuple[int, ...] = (1,)) -> None:
         self.predictors = predictors
         self.hyper = [_hyper(p) for p in predictors]  # constants of the graph, read once
         self.updates = [p.replay_updates if replays(p) else 0 for p in predictors]
@@ -114,7 +128,8 @@ class CompiledTraining:
         # agent a vector lane
         self.lanes = lanes.width(predictors.m.agents) if lanes.trains(predictors) else 0
         self.train = _compile(self._train, predictors.m.device, **TRAINING_OPTIONS)
-        self.checked = 0  # the threads of its call with its guards on the run's tensors (_checked)
+        self.counts = counts  # the thread counts compiled in the first step (at_counts)
+        self.checked: set[int] = set()  # threads of its calls with its guards on the run's tensors (_checked)
         # Adam's step counts, one 0-d tensor per weight as torch.optim.Adam keeps them, as views of
         # one tensor (:meth:`_count`): one op advances them (a _foreach_add_ over the 18 measured
         # about 10% of one agent's plain compiled step, ~15 us per 0-d tensor)
@@ -214,9 +229,10 @@ class CompiledTraining:
         return _adam(self.hyper[d], moments, flat, size, root)
 
     def warm(self) -> None:
-        """Compiles the graph on placeholders of the run's shapes (nothing of the run changes)."""
+        """Compiles the graph on placeholders of the run's shapes, at each of its thread counts
+        (nothing of the run changes)."""
         numbers = torch.ones(len(self.predictors), 5, dtype=torch.int64, device=self.predictors.m.device)
-        self.train(list(map(_placeholders, self.predictors)), numbers)
+        at_counts(self.counts, lambda: self.train(list(map(_placeholders, self.predictors)), numbers))
 
     def _count(self) -> None:
         """Adam's step counts advanced by the step's updates of each device, in one op on
@@ -235,7 +251,7 @@ class CompiledTraining:
         numbers = torch.tensor([_numbers(pair.predictor) for pair in pairs], device=self.predictors.m.device)
         self._count()
         stats = self.train([_device_args(pair) for pair in pairs], numbers)  # in the step's stance
-        self.checked = torch.get_num_threads()
+        self.checked.add(torch.get_num_threads())
         if self.unrolled:  # on CUDA: CUDA graphs' outputs are overwritten by the next call
             stats = torch.utils._pytree.tree_map(torch.clone, stats)
         # new tensors, as RunningMoments.add makes: copied into the old ones inside the graph,

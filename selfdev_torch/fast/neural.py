@@ -36,6 +36,7 @@ import torch
 
 from selfdev_torch.agent import Agent
 from selfdev_torch.envs.base import Environment
+from selfdev_torch.fast import lanes
 from selfdev_torch.fast.cells import Grads, Weights, forward, gradients
 from selfdev_torch.predictors.base import detach_state, mean_abs_error, squeeze_state
 from selfdev_torch.predictors.neural import (
@@ -72,12 +73,10 @@ class FastNeuralSimulation(Simulation):
             from selfdev_torch.fast.choice import CompiledChoice
             from selfdev_torch.fast.compiled import CompiledTraining, stance
 
-            # one thread: the graphs are compiled for a thread count (a trial of another compiled
-            # them again inside the timed steps), their kernels may split a sum over threads (2
-            # agents at 1 and 2 threads differed by 1e-5 within 60 steps), and 2 measured slower
-            self.step_kind, self.most_threads = "compiled", 1
-            self.choice = CompiledChoice(agent)
-            self.training = CompiledTraining(agent.predictors)
+            self.step_kind, counts = "compiled", threads_of(agent)
+            self.most_threads = None if len(counts) > 1 else 1
+            self.choice = CompiledChoice(agent, counts)
+            self.training = CompiledTraining(agent.predictors, counts)
             self.stance = functools.partial(stance, self.choice, self.training)
 
     def step(self) -> dict[str, Tensor]:
@@ -126,6 +125,16 @@ class FastNeuralSimulation(Simulation):
             a.states = a.states._replace(m=pairs[0].state)
         a.s, a.motiv, a.sm_previous = s_next, motiv, a.sm
         return motiv, error_s, error_motiv, error_m
+
+
+def threads_of(agent: Agent) -> tuple[int, ...]:
+    """The thread counts a compiled run's graphs are compiled for, in its first step: 1 and the
+    run's ``threads`` (the thread tuner's two choices, fast/threads.py) where the choice and the
+    training run in lanes, whose kernels split an agent's sums over no threads (all agents bit
+    for bit the same at 1 and 2 threads: tests/test_fast_compiled.py); else 1 alone: the GRU's
+    and LSTM's scalar ``(A, N, H)`` choice did split them (2 agents at 1 and 2 threads differed
+    by 1e-5 within 60 steps)."""
+    return tuple(sorted({1, torch.get_num_threads()})) if lanes.applies(agent) else (1,)
 
 
 def choose(a: Agent) -> tuple[Tensor, Tensor]:
