@@ -35,7 +35,7 @@ compile: auto        # auto/true: the fast step where the run's parts allow it (
                      # uncompiled fast step, bit for bit the eager one
 threads: 1           # torch CPU threads, a ceiling: the loop uses one while more would be slower (README
                      # "Speed"); the per-step tensors are small, so 1 is fastest up to a few hundred agents
-                     # (null: torch's default); a compiled run (compile=true) uses one (fast/neural.py)
+                     # (null: torch's default); a compiled GRU or LSTM run uses one (fast/neural.py threads_of)
 
 log:
   flush_every: 100   # steps between NaN checks / TensorBoard flushes / rows written to the run folder

@@ -277,7 +277,6 @@ def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch, threa
     finally:
         torch.set_num_threads(1)
     assert simulation.training.checked == set(used) == {1, threads}
-    assert used[3:6] == [threads] * 3  # the tuner's trial (the compiled graphs' count)
 
 
 @pytest.mark.slow

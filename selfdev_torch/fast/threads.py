@@ -16,7 +16,8 @@ instead of 1 ms, and 256 agents' steps ran 3x slower. So:
   says little about its later ones (one thread won there, and a 256-agent run kept one thread
   to its end: half the benchmark's speed, which timed its trial at step 20).
 
-The compiled neural step (``compile=true``) caps it at one thread (fast/neural.py says why).
+The compiled neural step (``compile=true``) has its graphs compiled for both counts in its first
+step (lanes) or caps it at one thread (GRU, LSTM); fast/neural.py's ``threads_of`` says why.
 
 The numbers do not depend on the choice: every op of the step splits its work over rows, never
 inside a sum (tests/test_fast.py checks 1 and 2 threads give the same trajectory).
