@@ -32,8 +32,9 @@ compile: auto        # auto/true: the fast step where the run's parts allow it (
                      # agent-steps/s (1.07x; 669 against 547 in a benchmark run, 1.22x), plain training
                      # 2,210 against 3,356 (0.66x; benchmark 0.59x), and compiling the 1,024-agent graphs
                      # took 5-6 min with an empty cache (docs/speed.md); with both thread counts compiled
-                     # (lanes, threads=2) 371 s plain, 588 s default at load 4, and two threads measured no
-                     # gain on the busy machine (docs/speed.md, issue 8). Other runs stay on the exact
+                     # (lanes, threads=2) 371 s plain, 588 s default at load 4; with two threads, quiet, the
+                     # compiled step is 1.46-1.93x the uncompiled one: a rule for long populations is next
+                     # (docs/speed.md, "Two threads for the compiled lanes"). Other runs stay on the exact
                      # uncompiled fast step, bit for bit the eager one
 threads: 1           # torch CPU threads, a ceiling: the loop uses one while more would be slower (README
                      # "Speed"); the per-step tensors are small, so 1 is fastest up to a few hundred agents
