@@ -46,15 +46,17 @@ def stability(value: Tensor, mean: Tensor, scale: float = 1.0) -> Tensor:
     return 1.0 - torch.clamp(deviation / scale if scale != 1.0 else deviation, 0.0, 1.0)  # x / 1 is x
 
 
-def transition_key(sm_previous: Tensor, sensory: Tensor, bins: int) -> Tensor:
+def transition_key(sm_previous: Tensor, sensory: Tensor, bins: int, powers: Tensor | None = None) -> Tensor:
     """Index of the discretised transition ``(SM(t−1), S(t))``; ``(A, 6)``, ``(A, 4)`` → ``(A,)``.
 
     Each normalised variable falls into one of ``bins`` equal bins of ``[0, 1]``; the ten bin
-    indices are the digits of the key in base ``bins``.
+    indices are the digits of the key in base ``bins`` (``powers``: ``bins ** [0, ..., 9]``,
+    made here where not given).
     """
     values = torch.cat([sm_previous, sensory], dim=-1)
     digits = torch.clamp((values * bins).long(), 0, bins - 1)  # (A, 10)
-    return (digits * _powers(bins, values.shape[-1], values.device)).sum(-1)
+    powers = _powers(bins, values.shape[-1], values.device) if powers is None else powers
+    return (digits * powers).sum(-1)
 
 
 @functools.cache

@@ -28,9 +28,10 @@ from typing import Any, NamedTuple
 import torch
 from torch._higher_order_ops.scan import scan
 
-from selfdev_torch.fast import lanes
+from selfdev_torch.fast import lanes, observed
 from selfdev_torch.fast.cells import forward
 from selfdev_torch.fast.neural import Pair, _inputs, _targets, clipped, draws, replays
+from selfdev_torch.motivation import Motivation
 from selfdev_torch.predictors.base import Devices
 from selfdev_torch.predictors.neural import NeuralPredictor, _parts
 from selfdev_torch.rng import _mix32_int, draw_bits
@@ -101,8 +102,9 @@ class CompiledTraining:
     tensor of the counts the eager learn keeps in Python (:func:`_numbers`).
     """
 
-    def __init__(self, predictors: Devices) -> None:
+    def __init__(self, predictors: Devices, motivation: Motivation | None = None) -> None:
         self.predictors = predictors
+        self.motivation = motivation  # made in the graph (fast/observed.py), where given
         self.hyper = [_hyper(p) for p in predictors]  # constants of the graph, read once
         self.updates = [p.replay_updates if replays(p) else 0 for p in predictors]
         # the weights' shapes (the graph reads the weights from its arguments alone: read through
@@ -126,10 +128,14 @@ class CompiledTraining:
         ]
         self.increments = torch.tensor(each)
 
-    def _train(self, devices: list[dict[str, Any]], numbers: Tensor) -> list:
+    def _train(self, devices: list[dict[str, Any]], numbers: Tensor, seen: Any = None) -> tuple:
         """The step's learn of the three devices, made in their tensors: each pair added to the
-        statistics and the replay ring, then the updates; returns the statistics after the pairs.
-        ``numbers (3, 5)``: each device's :func:`_numbers`."""
+        statistics and the replay ring, then the updates; returns the statistics after the pairs
+        and, with ``seen`` (:func:`observed.observe`'s), the motivation and errors first.
+        ``numbers (3 or 4, 5)``: each device's :func:`_numbers`, then the motivation's cursors."""
+        outputs = None
+        if seen is not None:
+            devices, outputs = observed.observe(self.motivation, devices, numbers[3, :3], seen)  # type: ignore[arg-type]
         replayed, stats = {}, []
         longest = max(self.updates)
         for d, (p, args) in enumerate(zip(self.predictors, devices, strict=True)):
@@ -149,7 +155,7 @@ class CompiledTraining:
                 replayed[d] = [_padded(x, longest) for x in (*batches, sizes[1:], roots[1:])]
         if replayed:
             self._replays(devices, stats, replayed, longest)
-        return stats
+        return stats, outputs
 
     def _replays(self, devices: list[dict[str, Any]], stats: list, replayed: dict, longest: int) -> None:
         """The replay updates of the devices ``replayed``, a loop in the graph (class doc)."""
@@ -215,8 +221,15 @@ class CompiledTraining:
 
     def warm(self) -> None:
         """Compiles the graph on placeholders of the run's shapes (nothing of the run changes)."""
-        numbers = torch.ones(len(self.predictors), 5, dtype=torch.int64, device=self.predictors.m.device)
-        self.train(list(map(_placeholders, self.predictors)), numbers)
+        devices, device = list(map(_placeholders, self.predictors)), self.predictors.m.device
+        numbers = torch.ones(len(devices) + bool(self.motivation), 5, dtype=torch.int64, device=device)
+        seen = None
+        if self.motivation is not None:  # Πmotiv's target made in the graph: None among the inputs
+            predicted = [d["value"][1][:, None].clone() for d in devices]
+            devices[2]["value"] = (devices[2]["value"][0], None)
+            seen = ((self.motivation._keys.clone(), self.motivation._history.clone()), predicted)
+            numbers[3] = 0  # cursors within any window
+        self.train(devices, numbers, seen)
 
     def _count(self) -> None:
         """Adam's step counts advanced by the step's updates of each device, in one op on
@@ -230,19 +243,28 @@ class CompiledTraining:
                 state["step"] = self.steps[i]
         self.steps.add_(self.increments)
 
-    def __call__(self, pairs: list[Pair]) -> None:
-        """The learn of the step's pairs, one per device (its counts advanced here)."""
-        numbers = torch.tensor([_numbers(pair.predictor) for pair in pairs], device=self.predictors.m.device)
+    def __call__(self, pairs: list[Pair], predicted: list[Tensor] | None = None) -> tuple | None:
+        """The learn of the step's pairs, one per device (its counts advanced here); with the
+        motivation (:attr:`motivation`), the choice's ``predicted`` pairs first (Πmotiv's pair
+        without its target): returns ``(Motiv(t+1), ε_s, ε_motiv, ε_m)`` (fast/observed.py)."""
+        rows, seen = [_numbers(pair.predictor) for pair in pairs], None
+        if self.motivation is not None:
+            rows.append([*observed.cursors(self.motivation), 0, 0])
+            seen = ((self.motivation._keys, self.motivation._history), predicted)
+        numbers = torch.tensor(rows, device=self.predictors.m.device)
         self._count()
-        stats = self.train([_device_args(pair) for pair in pairs], numbers)  # in the step's stance
+        stats, outputs = self.train(
+            [_device_args(pair) for pair in pairs], numbers, seen
+        )  # in the step's stance
         self.checked = torch.get_num_threads()
         if self.unrolled:  # on CUDA: CUDA graphs' outputs are overwritten by the next call
-            stats = torch.utils._pytree.tree_map(torch.clone, stats)
+            stats, outputs = torch.utils._pytree.tree_map(torch.clone, (stats, outputs))
         # new tensors, as RunningMoments.add makes: copied into the old ones inside the graph,
         # the compiled step's m2 came out wrong (a quarter of the eager one at the second step)
         for pair, new in zip(pairs, stats, strict=True):
             for moments, (mean, m2, std) in zip(pair.predictor.stats.values(), new, strict=True):
                 moments.mean, moments.m2, moments.std = mean, m2, std
+        return outputs
 
 
 def _loop(body: Any, carry: Tensor, xs: Any, unrolled: bool) -> Tensor:

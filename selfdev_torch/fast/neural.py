@@ -69,6 +69,7 @@ class FastNeuralSimulation(Simulation):
         self.choice: CompiledChoice | None = None
         self.stance: Any = contextlib.nullcontext  # the step's graph calls' (compiled.stance)
         if compiled:  # compile=true: choice and training under torch.compile (fast/choice.py, compiled.py)
+            from selfdev_torch.fast import observed
             from selfdev_torch.fast.choice import CompiledChoice
             from selfdev_torch.fast.compiled import CompiledTraining, stance
 
@@ -77,7 +78,8 @@ class FastNeuralSimulation(Simulation):
             # agents at 1 and 2 threads differed by 1e-5 within 60 steps), and 2 measured slower
             self.step_kind, self.most_threads = "compiled", 1
             self.choice = CompiledChoice(agent)
-            self.training = CompiledTraining(agent.predictors)
+            motivation = agent.motivation if observed.applies(agent.motivation) else None
+            self.training = CompiledTraining(agent.predictors, motivation)
             self.stance = functools.partial(stance, self.choice, self.training)
 
     def step(self) -> dict[str, Tensor]:
@@ -112,6 +114,13 @@ class FastNeuralSimulation(Simulation):
         m, s, motiv_ahead = [None] * 3 if ahead is None else ahead
         s_next = a.normalisation.sensory(sensory)
         pair_s = Pair(ps, a.sm, s_next, a.states.s, s)
+        if pending_m is not None and self.training is not None and self.training.motivation is not None:
+            # the errors and the motivation in the training graph (fast/observed.py)
+            pair_motiv = Pair(pmotiv, a.sm, None, a.states.motiv, motiv_ahead)  # type: ignore[arg-type]
+            pairs = [Pair(pm, *pending_m, m), pair_s, pair_motiv]  # Πmotiv's target made in the graph
+            predicted = [pair.predicted() for pair in pairs]
+            motiv, error_s, error_motiv, error_m = learn(pairs, self.training, predicted)
+            return self._handed(pairs, s_next, motiv), error_s, error_motiv, error_m
         error_s = pair_s.error()
         motiv = a.motivation.update(a.sm, s_next, error_s)
         pair_motiv = Pair(pmotiv, a.sm, motiv, a.states.motiv, motiv_ahead)
@@ -121,11 +130,18 @@ class FastNeuralSimulation(Simulation):
         error_m = pairs[0].error() if pending_m is not None else None
         error_motiv = pair_motiv.error()
         learn(pairs, self.training)
+        return self._handed(pairs, s_next, motiv), error_s, error_motiv, error_m
+
+    def _handed(self, pairs: list[Pair], s_next: Tensor, motiv: Tensor) -> Tensor:
+        """The agent's states after the learned ``pairs`` (Πm's where it has one), ``S(t+1)``,
+        ``Motiv(t+1)`` and ``SM(t)`` handed on to the next step; returns ``motiv``."""
+        a = self.agent
+        *pair_m, pair_s, pair_motiv = pairs
         a.states = a.states._replace(s=pair_s.state, motiv=pair_motiv.state)
-        if pending_m is not None:
-            a.states = a.states._replace(m=pairs[0].state)
+        if pair_m:
+            a.states = a.states._replace(m=pair_m[0].state)
         a.s, a.motiv, a.sm_previous = s_next, motiv, a.sm
-        return motiv, error_s, error_motiv, error_m
+        return motiv
 
 
 def choose(a: Agent) -> tuple[Tensor, Tensor]:
@@ -158,26 +174,30 @@ class Pair:
         p = self.predictor
         self.state = detach_state(squeeze_state(forward(p, _inputs(p, self.x[:, None]), self.before)[-1]))
 
-    def error(self) -> Tensor:
-        """The error of the prediction before the update (the eager learn's), warm-up ties included."""
-        p = self.predictor
+    def predicted(self) -> Tensor:
+        """The prediction ``(A, 1, D_out)`` before the update (the eager learn's), warm-up ties included."""
         if self.ahead is not None:
-            return mean_abs_error(self.ahead[0][:, 0], self.target)
-        y = self.cache[0]
-        prediction = p._tied(y) if p.seen < p.warmup else p._unscale(y)
-        return mean_abs_error(prediction[:, 0], self.target)
+            return self.ahead[0]
+        p, y = self.predictor, self.cache[0]
+        return (p._tied(y) if p.seen < p.warmup else p._unscale(y)).contiguous()  # as the choice's
+
+    def error(self) -> Tensor:
+        """The error of :meth:`predicted` (eq 4's ε for Πs)."""
+        return mean_abs_error(self.predicted()[:, 0], self.target)
 
 
-def learn(pairs: list[Pair], training: CompiledTraining | None = None) -> None:
+def learn(pairs: list[Pair], training: CompiledTraining | None = None, predicted: Any = None) -> Any:
     """:meth:`NeuralPredictor.learn` (bptt = 1) of every pair: one update on the pair, then
     ``replay_updates`` on pairs drawn from the ring, the devices' updates made in lockstep;
     with ``training`` (``compile=true``), all of them in its one compiled graph (compiled on
-    the first step, which is eager: Πm has no pair yet)."""
+    the first step, which is eager: Πm has no pair yet), and where it makes the motivation,
+    that too from the choice's ``predicted`` pairs (returned: the training's)."""
+    outputs = None
     for pair in pairs:
         pair.predictor._inputs.append(pair.x[:, None].clone())
         pair.predictor._states.append(pair.before)
     if training is not None and len(pairs) == len(training.predictors):
-        training(pairs)  # the statistics and the ring too
+        outputs = training(pairs, predicted)  # the statistics and the ring too
     else:
         for pair in pairs:
             p = pair.predictor
@@ -193,6 +213,7 @@ def learn(pairs: list[Pair], training: CompiledTraining | None = None) -> None:
         pair.predictor.seen += 1
         if pair.predictor.context == "refreshed" and pair.state is not None:
             pair.refresh()
+    return outputs
 
 
 def _learn_eager(pairs: list[Pair], targets: list[Tensor]) -> None:
