@@ -21,11 +21,13 @@ from test_fast_neural import ELMAN, PLAIN, _cfg, assert_population_equals_alone 
 from selfdev_torch import fast, robustness
 from selfdev_torch import run as run_module
 from selfdev_torch.analysis import Scene
-from selfdev_torch.fast import choice, compiled, dispatch
+from selfdev_torch.fast import choice, compiled, dispatch, observed
 from selfdev_torch.fast.dispatch import simulation_for
 from selfdev_torch.fast.neural import FastNeuralSimulation
 from selfdev_torch.fast.threads import ThreadTuner
+from selfdev_torch.motivation import Motivation
 from selfdev_torch.outputs import Recorder
+from selfdev_torch.reward import Reward
 from selfdev_torch.run import build
 from selfdev_torch.stats import mean_ci, wilson_interval
 
@@ -149,6 +151,31 @@ def test_the_compiled_training_is_the_eager_training_run_uncompiled(name):
     close(eager["agent"]["predictors"], fused["agent"]["predictors"], "predictors", 1e-5)
     if name == "uneven":  # CUDA's unrolled loop (its slices laid out otherwise: the same within rounding)
         close(fused, _trained(overrides, 25, "true", unrolled=True), "unrolled", 1e-5)
+
+
+def test_the_graphs_motivation_is_the_motivations_update():
+    """fast/observed.py's eqs 4-7 (run uncompiled) give Motivation.update's Motiv(t+1), windows and
+    cursors over 12 steps: the history's mean while its window fills (5 slots) and after, the
+    keys' window wrapping (3), two bins and scales of P and σ."""
+    eager = Motivation(
+        Reward(alpha=[1.0] * 6),
+        familiarity_window=3,
+        familiarity_bins=2,
+        stability_window=5,
+        stability_scale=0.5,
+        error_scale=0.5,
+    )
+    graph = copy.deepcopy(eager)
+    generator = torch.Generator().manual_seed(0)
+    sensory = torch.rand(2, 4, generator=generator)
+    eager.reset(2, sensory), graph.reset(2, sensory)
+    for t in range(12):
+        sm, s_next = torch.rand(2, 6, generator=generator), torch.rand(2, 4, generator=generator)
+        error = torch.rand(2, generator=generator)
+        at = torch.tensor(observed.cursors(graph))
+        made = observed.motivated(graph, (graph._keys, graph._history), sm, s_next, error, at)
+        close(eager.update(sm, s_next, error), made, f"step {t}", 1e-6)
+        close(eager.state_dict(), graph.state_dict(), f"step {t} state", 0.0)
 
 
 def test_the_choice_draws_in_the_graph_are_the_streams_own(make_cfg):
