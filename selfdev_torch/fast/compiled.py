@@ -9,7 +9,8 @@
   the hand gradient of :mod:`selfdev_torch.fast.neural` and one Adam(W) update, the devices in
   lockstep. Its arguments are explicit tensors, so a first call on placeholders compiles it in
   the first step (``compile_s``), before Πm has its first pair. Its wrapper (the loop, the
-  buffers' allocations) is C++ (:data:`TRAINING_OPTIONS`).
+  buffers' allocations) is C++ (:data:`TRAINING_OPTIONS`). Where the motivation has no extra
+  variables, the graph first makes the errors and eqs 4-7 too (:mod:`selfdev_torch.fast.observed`).
 
 Both are compiled with ``fullgraph=True`` (a graph break is an error) and ``dynamic=False``:
 the shapes are those of the run, fixed from its first step. The fused kernels round
@@ -253,9 +254,7 @@ class CompiledTraining:
             seen = ((self.motivation._keys, self.motivation._history), predicted)
         numbers = torch.tensor(rows, device=self.predictors.m.device)
         self._count()
-        stats, outputs = self.train(
-            [_device_args(pair) for pair in pairs], numbers, seen
-        )  # in the step's stance
+        stats, outputs = self.train(list(map(_device_args, pairs)), numbers, seen)  # in the step's stance
         self.checked = torch.get_num_threads()
         if self.unrolled:  # on CUDA: CUDA graphs' outputs are overwritten by the next call
             stats, outputs = torch.utils._pytree.tree_map(torch.clone, (stats, outputs))

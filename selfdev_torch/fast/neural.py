@@ -21,8 +21,9 @@ and its draws) is the predictors' and the agent's own code, and the weights, opt
 and statistics are the predictors' own tensors, updated in place: checkpoints and outputs are
 those of the eager run (tests/test_fast_neural.py measures how close).
 
-With ``compile=true`` the choice (generation to selection) and the learn (statistics, ring,
-updates) run as two compiled graphs instead (:mod:`selfdev_torch.fast.choice`,
+With ``compile=true`` the choice (generation to selection) and the learn (the errors and the
+motivation of eqs 4-7 where it has no extra variables, statistics, ring, updates) run as two
+compiled graphs instead (:mod:`selfdev_torch.fast.choice`,
 :mod:`selfdev_torch.fast.compiled`), the same arithmetic within float32 rounding.
 """
 
