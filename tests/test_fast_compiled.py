@@ -21,7 +21,7 @@ from test_fast_neural import ELMAN, PLAIN, _cfg, assert_population_equals_alone 
 from selfdev_torch import fast, robustness
 from selfdev_torch import run as run_module
 from selfdev_torch.analysis import Scene
-from selfdev_torch.fast import choice, compiled, dispatch, observed
+from selfdev_torch.fast import choice, compiled, dispatch, lanes, observed
 from selfdev_torch.fast.dispatch import simulation_for
 from selfdev_torch.fast.neural import FastNeuralSimulation
 from selfdev_torch.fast.threads import ThreadTuner
@@ -176,6 +176,17 @@ def test_the_graphs_motivation_is_the_motivations_update():
         made = observed.motivated(graph, (graph._keys, graph._history), sm, s_next, error, at)
         close(eager.update(sm, s_next, error), made, f"step {t}", 1e-6)
         close(eager.state_dict(), graph.state_dict(), f"step {t} state", 0.0)
+
+
+def test_one_agents_packed_lanes_are_the_general_packings():
+    """lanes.Packed's one-agent path (one flattening, one pad) gives the tensor the cat and
+    to_lanes of any population give: the choice's graph reads the same numbers."""
+    agent, env, _ = build(_cfg(ELMAN, 5, 1))
+    agent.reset(env.reset(1, agent.root_rng.child("environment"), agent.device))
+    packed, previous = lanes.Packed(agent), torch.rand(1, agent.predictors.m.in_dim)
+    general = torch.cat([t.reshape(1, -1) for t in packed.tensors(agent, previous)], 1)
+    made = packed(agent, previous)
+    assert made.is_contiguous() and torch.equal(made, lanes.to_lanes(general, lanes.LANES).contiguous())
 
 
 def test_the_choice_draws_in_the_graph_are_the_streams_own(make_cfg):
