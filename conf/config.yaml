@@ -21,21 +21,22 @@ device: cpu          # cpu, cuda or cuda:<index>
 compile: auto        # auto/true: the fast step where the run's parts allow it (selfdev_torch/fast; else the
                      # run is eager and metrics.json's `step` says why); false: the eager step, the reference.
                      # true also compiles the neural step (torch.compile; README "Speed"). auto compiles it
-                     # only for one agent and 20,000 steps or more (fast/dispatch.py COMPILE_FROM_STEPS).
-                     # Measured (Elman, N=25, T=5, one agent, load about 1.3, scripts/benchmark.py, 300
-                     # steps), with the choice and the learn's bookkeeping in the graphs: default training
-                     # 495 against 144 steps/s uncompiled (4.9 ms a step saved), compiling 70 s with an
-                     # empty cache (14,000 steps repay it), 5.4 s from it; plain training 930 against 528
-                     # (0.8 ms), 18 s empty (22,000 steps), 1.2 s from it. (Before: 50,000, when compiling
-                     # saved 3-5 ms a step.) Populations stay uncompiled: 1,024 agents, one thread, blocks
-                     # alternated in one process (load 3.1-3.9): default training 529 against 495
-                     # agent-steps/s (1.07x; 669 against 547 in a benchmark run, 1.22x), plain training
-                     # 2,210 against 3,356 (0.66x; benchmark 0.59x), and compiling the 1,024-agent graphs
-                     # took 5-6 min with an empty cache (docs/speed.md); with both thread counts compiled
-                     # (lanes, threads=2) 371 s plain, 588 s default at load 4; with two threads, quiet, the
-                     # compiled step is 1.46-1.93x the uncompiled one: a rule for long populations is next
-                     # (docs/speed.md, "Two threads for the compiled lanes"). Other runs stay on the exact
-                     # uncompiled fast step, bit for bit the eager one
+                     # for one agent and 20,000 steps or more, and for 1,024 Elman or MLP agents or more and
+                     # 10,000 steps or more (fast/dispatch.py). Measured (Elman, N=25, T=5, one agent, load
+                     # about 1.3, scripts/benchmark.py, 300 steps), with the choice and the learn's
+                     # bookkeeping in the graphs: default training 495 against 144 steps/s uncompiled (4.9 ms
+                     # a step saved), compiling 70 s with an empty cache (14,000 steps repay it), 5.4 s from
+                     # it; plain training 930 against 528 (0.8 ms), 18 s empty (22,000 steps), 1.2 s from it.
+                     # 1,024 agents, threads=2, quiet machine (load 0.9, docs/speed.md "Two threads for the
+                     # compiled lanes"): compiled 26,491 against 13,703 agent-steps/s uncompiled with the
+                     # plain training (36 ms a step saved), 3,159 against 2,168 with the default (148 ms);
+                     # compiling both thread counts with an empty cache took 371 s (plain) and 588 s
+                     # (default) at load 4, so 10,000 steps repay the plain training's (4,000 the
+                     # default's). With one thread the compiled step was not slower (2026-12-22, load
+                     # 0.7: 21,973 against 14,100 plain, 2,026 against 1,887 default, the uncompiled on
+                     # 2 threads). Other sizes were not measured; GRU or LSTM populations have no lanes, and
+                     # their scalar choice graph (as the Elman's before lanes: 583 against 273 ms a step
+                     # uncompiled at 1,024 agents, docs/speed.md) is slower compiled. Those stay on the exact uncompiled fast step, bit for bit the eager one
 threads: 1           # torch CPU threads, a ceiling: the loop uses one while more would be slower (README
                      # "Speed"); the per-step tensors are small, so 1 is fastest up to a few hundred agents
                      # (null: torch's default); a compiled GRU or LSTM run uses one (fast/neural.py threads_of)

@@ -228,6 +228,9 @@ def test_the_compiled_choice_is_the_eager_choice_run_uncompiled(predictor):
         ("auto", 100, 1, "fast"),
         ("auto", LONG, 1, "compiled"),
         ("auto", LONG, 2, "fast"),
+        ("auto", dispatch.POPULATION_STEPS - 1, dispatch.POPULATION_FROM, "fast"),
+        ("auto", dispatch.POPULATION_STEPS, dispatch.POPULATION_FROM, "compiled"),
+        ("auto", dispatch.POPULATION_STEPS, dispatch.POPULATION_FROM - 1, "fast"),
     ],
 )
 def test_compile_auto_compiles_only_runs_long_enough_to_repay_it(make_cfg, value, steps, agents, kind):
@@ -236,6 +239,15 @@ def test_compile_auto_compiles_only_runs_long_enough_to_repay_it(make_cfg, value
     agent, env, _ = build(cfg)
     simulation = simulation_for(cfg, agent, env)
     assert type(simulation) is FastNeuralSimulation and simulation.step_kind == kind
+
+
+@pytest.mark.parametrize(("predictor", "kind"), [("elman", "compiled"), ("mlp", "compiled"), ("gru", "fast")])
+def test_compile_auto_compiles_long_populations_only_in_lanes(make_cfg, predictor, kind):
+    """A long population is compiled where its graphs run in lanes (Elman, MLP), the one size
+    measured faster compiled; a GRU population's scalar graphs were not (conf/config.yaml)."""
+    cfg = make_cfg(f"predictor={predictor}", agents=dispatch.POPULATION_FROM, steps=dispatch.POPULATION_STEPS)
+    agent, env, _ = build(cfg)
+    assert simulation_for(cfg, agent, env).step_kind == kind
 
 
 @pytest.mark.parametrize(("predictor", "counts"), [("elman", (1, 2)), ("mlp", (1, 2)), ("gru", (1,))])

@@ -22,7 +22,7 @@ def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
     if reason is None and kind(agent) == "neural":
         from selfdev_torch.fast.neural import FastNeuralSimulation
 
-        return FastNeuralSimulation(agent, env, compiled=compiles(mode, cfg.steps, agent.agents))
+        return FastNeuralSimulation(agent, env, compiled=compiles(mode, cfg.steps, agent))
     if reason is None and kind(agent) == "rls":
         from selfdev_torch.fast.rls import FastRLSSimulation
 
@@ -40,15 +40,26 @@ def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
     return simulation
 
 
-# compile=auto compiles the neural step of one agent from this many steps on (conf/config.yaml says why)
+# compile=auto compiles the neural step of one agent from this many steps on, and of a population
+# in lanes (Elman or MLP devices) of POPULATION_FROM agents or more from POPULATION_STEPS steps on
+# (conf/config.yaml says why)
 COMPILE_FROM_STEPS = 20_000
+POPULATION_FROM, POPULATION_STEPS = 1024, 10_000
 
 
-def compiles(mode: str, steps: int, agents: int) -> bool:
-    """Whether the neural fast step runs compiled: ``compile=true``, or ``auto`` on a one-agent
-    run long enough to repay compiling with an empty cache (:data:`COMPILE_FROM_STEPS`); with
-    1,024 agents the compiled step measured no faster."""
-    return mode == "true" or (mode == "auto" and agents == 1 and steps >= COMPILE_FROM_STEPS)
+def compiles(mode: str, steps: int, agent: Agent) -> bool:
+    """Whether the neural fast step runs compiled: ``compile=true``, or ``auto`` on a run long
+    enough to repay compiling with an empty cache: one agent (:data:`COMPILE_FROM_STEPS`), or a
+    population of :data:`POPULATION_FROM` agents or more whose graphs run in lanes
+    (:data:`POPULATION_STEPS`). Between them, and for GRU or LSTM populations, the compiled step
+    was not measured faster."""
+    if mode != "auto":
+        return mode == "true"
+    if agent.agents == 1:
+        return steps >= COMPILE_FROM_STEPS
+    from selfdev_torch.fast import lanes
+
+    return agent.agents >= POPULATION_FROM and steps >= POPULATION_STEPS and lanes.applies(agent)
 
 
 def agent_steps_per_s(agents: int, steps: int, seconds: float, first_step_s: float | None) -> float:
