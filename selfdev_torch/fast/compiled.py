@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 import torch
 from torch._higher_order_ops.scan import scan
 
-from selfdev_torch.fast import lanes, observed
+from selfdev_torch.fast import adam, lanes, observed
 from selfdev_torch.fast.cells import forward
 from selfdev_torch.fast.neural import Pair, _inputs, _targets, clipped, draws, replays
 from selfdev_torch.motivation import Motivation
@@ -122,7 +122,7 @@ class CompiledTraining:
     ) -> None:
         self.predictors = predictors
         self.motivation = motivation  # made in the graph (fast/observed.py), where given
-        self.hyper = [_hyper(p) for p in predictors]  # constants of the graph, read once
+        self.hyper = [adam.hyper(p) for p in predictors]  # constants of the graph, read once
         self.updates = [p.replay_updates if replays(p) else 0 for p in predictors]
         # the weights' shapes (the graph reads the weights from its arguments alone: read through
         # p.params too, they would be inputs twice, and a graph apart from the placeholders')
@@ -160,12 +160,12 @@ class CompiledTraining:
             count, slot, kept, salt, steps = numbers[d].unbind()
             stats.append(_recorded(p, args, count, slot))
             target = _targets(p, args["value"][1][:, None], stats[-1][1])
-            sizes, roots = _step_sizes(self.hyper[d], steps, 1 + self.updates[d])
+            sizes, roots = adam.step_sizes(self.hyper[d], steps, 1 + self.updates[d])
             weights = dict(zip(p.params, args["params"], strict=True))
             scale = Moments(args["moments"][0], args["moments"][1], args["std"])  # the inputs', before
             x = _inputs(p, args["value"][0][:, None], scale)  # standardised, as the eager forward's
             grads = clipped(p, forward(p, x, args["state"], weights), target, weights)
-            _adam_(self.hyper[d], args, grads, sizes[0], roots[0])
+            adam.update_(self.hyper[d], args, grads, sizes[0], roots[0])
             if args["memory"] is not None:  # each device's updates as many as the longest's (repeated)
                 rows = _rows(p, p.rng._key, salt, kept)
                 batches: tuple[Tensor, ...] = (rows.movedim(1, 0),)  # in lanes: the batches (_batches)
@@ -228,14 +228,14 @@ class CompiledTraining:
             weights = dict(zip(p.params, _unflat(moments[0], self.shapes[d]), strict=True))
             inputs, targets, before = batch
             grads = clipped(p, forward(p, inputs, before, weights), targets, weights)
-            return _adam(self.hyper[d], moments, _flat(grads), size, root)
+            return adam.update(self.hyper[d], moments, _flat(grads), size, root)
         shapes = [(moments.shape[1], *shape[1:], lanes.LANES) for shape in self.shapes[d]]
         weights = dict(zip(p.params, _unflat(moments[0], shapes, 1), strict=True))
         inputs, targets, *before = batch
         cache = lanes.forward(p, inputs, before[0] if before else None, weights)
         grads = lanes.gradients(p, cache, targets, weights)
         flat = torch.cat([g.reshape(g.shape[0], -1, lanes.LANES) for g in grads], 1)
-        return _adam(self.hyper[d], moments, flat, size, root)
+        return adam.update(self.hyper[d], moments, flat, size, root)
 
     def warm(self) -> None:
         """Compiles the graph on placeholders of the run's shapes, at each of its thread counts
@@ -321,13 +321,6 @@ def _unflat(flat: Tensor, shapes: list[tuple[int, ...]], axis: int = -1) -> list
 def _padded(x: Tensor, length: int) -> Tensor:
     """``x`` along its first dimension to ``length``, its last entry repeated."""
     return x if len(x) == length else torch.cat([x, x[-1:].expand(length - len(x), *x.shape[1:])])
-
-
-def _hyper(p: NeuralPredictor) -> tuple[float, float, float, float, float]:
-    """Adam(W)'s ``lr, β1, β2, eps, weight_decay`` of device ``p``."""
-    group = p.optimizer.param_groups[0]
-    (beta1, beta2) = group["betas"]
-    return group["lr"], beta1, beta2, group["eps"], group["weight_decay"]
 
 
 def _numbers(p: NeuralPredictor) -> list[int]:
@@ -425,43 +418,8 @@ def _added(moments: list[Tensor], value: Tensor, count: Tensor, window: int, flo
     return Moments(new_mean, new_m2, torch.sqrt(new_m2 / count).clamp_min(floor))
 
 
-def _step_sizes(hyper: tuple[float, ...], steps: Tensor, updates: int) -> tuple[Tensor, Tensor]:
-    """Adam's ``−lr / (1 − β1^t)`` and ``√(1 − β2^t)`` of the ``updates`` updates after ``steps``
-    (``_single_tensor_adam``'s, in float64 as Python computes them)."""
-    lr, beta1, beta2 = hyper[:3]
-    counts = steps.double() + 1 + torch.arange(updates, dtype=torch.float64, device=steps.device)
-    sizes = -(lr / (1 - torch.pow(beta1, counts)))
-    roots = (1 - torch.pow(beta2, counts)) ** 0.5
-    return sizes.float(), roots.float()
-
-
 def _rows(p: NeuralPredictor, key: Tensor, salt: Tensor, kept: Tensor) -> Tensor:
     """The replay's drawn rows ``(A, U, B)``: :meth:`AgentRNG.bits` ``% kept``, in the graph
     (integer hashing: the same numbers as the eager draw)."""
     bits = draw_bits(key, salt, p.replay_updates * p.replay_batch)
     return bits.reshape(p.agents, p.replay_updates, p.replay_batch) % kept
-
-
-def _adam_(hyper: tuple[float, ...], args: dict, grads: list[Tensor], size: Tensor, root: Tensor) -> None:
-    """:func:`_adam` in place, on a device's weights and moments ``args`` (the online update,
-    outside the loop: no copies)."""
-    lr, beta1, beta2, eps, decay = hyper
-    for param, grad, avg, square in zip(args["params"], grads, args["avgs"], args["squares"], strict=True):
-        if decay != 0:
-            param.mul_(1 - lr * decay)
-        avg.lerp_(grad, 1 - beta1)
-        square.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
-        param.add_(size * (avg / (square.sqrt() / root + eps)))
-
-
-def _adam(hyper: tuple[float, ...], moments: Tensor, grad: Tensor, size: Tensor, root: Tensor) -> Tensor:
-    """One Adam(W) update (``_single_tensor_adam``'s arithmetic, out of place) of the weights,
-    averages and squares ``moments (3, ...)`` with the step size ``size = −lr / (1 − β1^t)`` and
-    ``root = √(1 − β2^t)`` given as tensors (one graph for every t); returns the new ones."""
-    lr, beta1, beta2, eps, decay = hyper
-    param, avg, square = moments
-    if decay != 0:
-        param = param * (1 - lr * decay)
-    avg = avg.lerp(grad, 1 - beta1)
-    square = (square * beta2).addcmul(grad, grad, value=1 - beta2)
-    return torch.stack([param + size * (avg / (square.sqrt() / root + eps)), avg, square])
