@@ -56,8 +56,20 @@ CPU_OPTIONS["unsafe_marked_cacheable_functions"] = {
 TRAINING_OPTIONS: dict[str, Any] = {"cpp_wrapper": True}
 
 
+# dynamo keeps a code object's graphs, one per run's shapes and objects and per thread count, up to
+# its recompile limit (8), then raises under fullgraph: two thread counts a run made a process's
+# fifth compiled run (a sweep's jobs in one process, the slow tests) fail; the accumulated limit
+# (256, all of a code object's) as high
+RECOMPILE_LIMIT = 1024
+
+
 def _compile(function: Any, device: torch.device, **options: Any) -> Any:
     """``torch.compile`` of one graph, shapes fixed; on CUDA with CUDA graphs (``reduce-overhead``)."""
+    config = torch._dynamo.config
+    name = "recompile_limit" if hasattr(config, "recompile_limit") else "cache_size_limit"  # torch < 2.6
+    for key in (name, "accumulated_recompile_limit"):
+        if hasattr(config, key):
+            setattr(config, key, max(getattr(config, key), RECOMPILE_LIMIT))
     if device.type == "cuda":
         return torch.compile(function, fullgraph=True, dynamic=False, mode="reduce-overhead")
     return torch.compile(function, fullgraph=True, dynamic=False, options={**CPU_OPTIONS, **options})
