@@ -67,15 +67,15 @@ def test_the_compile_cache_defaults_to_the_users_cache_folder(monkeypatch, tmp_p
     assert fast.cache_dir() == tmp_path / "own"  # a folder the user set is kept
 
 
-def test_compiling_raises_dynamos_recompile_limit_for_many_runs_in_one_process(monkeypatch):
+def test_compiling_raises_dynamos_recompile_limit_for_many_runs_in_one_process():
     """Each compiled run adds a graph per thread count to the same code objects' caches: at
     dynamo's default limit (8) a process's fifth run raised (the slow tests, a sweep in one
     process), so compiling raises the limits (a higher one of the user's stays)."""
     config = torch._dynamo.config
-    monkeypatch.setattr(config, "recompile_limit", 8)
-    monkeypatch.setattr(config, "accumulated_recompile_limit", 5000)
-    compiled._compile(lambda x: x + 1, torch.device("cpu"))
-    assert config.recompile_limit == compiled.RECOMPILE_LIMIT and config.accumulated_recompile_limit == 5000
+    with config.patch(recompile_limit=8, accumulated_recompile_limit=5000):  # restored after
+        compiled._compile(lambda x: x + 1, torch.device("cpu"))
+        assert config.recompile_limit == compiled.RECOMPILE_LIMIT
+        assert config.accumulated_recompile_limit == 5000
 
 
 def test_the_replay_draws_in_the_graph_are_the_streams_own(make_cfg):
