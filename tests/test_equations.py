@@ -301,13 +301,13 @@ def test_transition_key_bins_two_and_one():
     assert transition_key(sm_previous, sensory, bins=1).tolist() == [0, 0]
 
 
-def hand_motivation() -> Motivation:
-    """T_F = 3, two bins, T_sigma = 2, sigma and P scales 0.5."""
+def hand_motivation(stability_window: int = 2) -> Motivation:
+    """T_F = 3, two bins, T_sigma = 2 (unless given), sigma and P scales 0.5."""
     return Motivation(
         Reward(alpha=[1.0] * 6),
         familiarity_window=3,
         familiarity_bins=2,
-        stability_window=2,
+        stability_window=stability_window,
         stability_scale=0.5,
         error_scale=0.5,
     )

@@ -16,6 +16,7 @@ import os
 import numpy as np
 import pytest
 import torch
+from test_equations import hand_motivation
 from test_fast import assert_identical, simulate
 from test_fast_neural import ELMAN, PLAIN, _cfg, assert_population_equals_alone  # tests/test_fast_neural.py
 
@@ -26,9 +27,7 @@ from selfdev_torch.fast import choice, compiled, dispatch, lanes, observed
 from selfdev_torch.fast.dispatch import simulation_for
 from selfdev_torch.fast.neural import FastNeuralSimulation
 from selfdev_torch.fast.threads import ThreadTuner
-from selfdev_torch.motivation import Motivation
 from selfdev_torch.outputs import Recorder
-from selfdev_torch.reward import Reward
 from selfdev_torch.run import build
 from selfdev_torch.stats import mean_ci, wilson_interval
 
@@ -169,14 +168,7 @@ def test_the_graphs_motivation_is_the_motivations_update():
     """fast/observed.py's eqs 4-7 (run uncompiled) give Motivation.update's Motiv(t+1), windows and
     cursors over 12 steps: the history's mean while its window fills (5 slots) and after, the
     keys' window wrapping (3), two bins and scales of P and σ."""
-    eager = Motivation(
-        Reward(alpha=[1.0] * 6),
-        familiarity_window=3,
-        familiarity_bins=2,
-        stability_window=5,
-        stability_scale=0.5,
-        error_scale=0.5,
-    )
+    eager = hand_motivation(stability_window=5)
     graph = copy.deepcopy(eager)
     generator = torch.Generator().manual_seed(0)
     sensory = torch.rand(2, 4, generator=generator)
