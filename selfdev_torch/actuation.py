@@ -42,7 +42,8 @@ class GridCandidates(CandidateGenerator):
         self.grid = torch.stack([pan.flatten(), tilt.flatten()], dim=-1)  # (N, 2)
 
     def generate(self, agents: int, rng: AgentRNG) -> Tensor:
-        self.grid = self.grid.to(rng.device)  # once: later calls find it there
+        if self.grid.device != rng.device:  # once (a store in a compiled choice: kept out of its graph)
+            self.grid = self.grid.to(rng.device)
         return self.grid.expand(agents, *self.grid.shape)
 
 

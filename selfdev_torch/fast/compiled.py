@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 import torch
 from torch._higher_order_ops.scan import scan
 
-from selfdev_torch.fast import adam, lanes, observed
+from selfdev_torch.fast import adam, direct, lanes, observed
 from selfdev_torch.fast.cells import forward
 from selfdev_torch.fast.neural import Pair, _inputs, _targets, clipped, draws, replays
 from selfdev_torch.motivation import Motivation
@@ -72,7 +72,7 @@ def _compile(function: Any, device: torch.device, **options: Any) -> Any:
             setattr(config, key, max(getattr(config, key), RECOMPILE_LIMIT))
     if device.type == "cuda":
         return torch.compile(function, fullgraph=True, dynamic=False, mode="reduce-overhead")
-    return torch.compile(function, fullgraph=True, dynamic=False, options={**CPU_OPTIONS, **options})
+    return direct.Direct(function, {**CPU_OPTIONS, **options})  # called without dynamo after its first call
 
 
 def _checked(checked: set[int]) -> contextlib.AbstractContextManager:

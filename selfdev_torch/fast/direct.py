@@ -1,0 +1,112 @@
+"""A ``torch.compile``'d graph called without dynamo after its first call at a thread count.
+
+Each call through dynamo runs its frame evaluation (the cache lookup, even with the guards
+skipped), the transformed bytecode that gathers the graph's inputs from the arguments and
+rebuilds the result: about a fifth of one agent's compiled step (docs/speed.md). Here dynamo
+compiles as before (the same inductor options, so the same persistent cache entries), through
+a backend that keeps what it compiled: the callable AOTAutograd and inductor made (its runtime
+wrapper kept: it writes the inputs' in-place updates back), and the source of each of the
+graph's inputs (``L['self'].agent.s``...), made into one function that reads them from the
+arguments. Later calls at that thread count read the inputs with it, check them against the
+compiled ones (sizes, strides, dtypes, device: :class:`TensorGuards`, in C++; a mismatch is
+an error) and the global state dynamo guards (grad mode and the like), call the callable and
+rebuild the result from its outputs. What the skipped guards also checked, Python constants
+the graph read, is fixed for the run, as :func:`selfdev_torch.fast.compiled._checked` argues.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+import torch
+from torch._C._dynamo.guards import GlobalStateGuard, TensorGuards
+from torch._dynamo.guards import _get_closure_vars
+from torch._dynamo.side_effects import AttributeMutationNew, ValueMutationNew
+from torch._dynamo.symbolic_convert import InstructionTranslator
+from torch.utils._pytree import tree_flatten, tree_unflatten
+
+
+class Captured:
+    """What the backend kept of one compile: the graph's callable and its inputs' sources."""
+
+    def __init__(self, graph: Any, sources: list[str], examples: list[torch.Tensor], outputs: int) -> None:
+        self.graph, self.sources, self.outputs = graph, sources, outputs
+        self.guards = TensorGuards(
+            *examples,
+            dynamic_dims_sizes=[list(t.shape) for t in examples],  # type: ignore[misc]  # each size checked
+            dynamic_dims_strides=[list(t.stride()) for t in examples],  # type: ignore[misc]
+        )
+        self.state = GlobalStateGuard()  # grad mode, autocast...: as at the compile
+
+
+class Direct:
+    """``function`` compiled (``fullgraph``, shapes fixed, inductor ``options``), called directly
+    once called through dynamo at the present thread count (module doc)."""
+
+    def __init__(self, function: Any, options: dict[str, Any]) -> None:
+        self.function, self.options = function, options
+        self.compiled = torch.compile(function, backend=self._backend, fullgraph=True, dynamic=False)
+        self.calls: dict[int, tuple[Any, Captured, Any]] = {}  # thread count -> (inputs, capture, spec)
+        self.kept: list[Captured] = []  # the backend's compiles in the present call
+        func = getattr(function, "__func__", function)
+        code = func.__code__
+        self.names = code.co_varnames[: code.co_argcount]  # the frame's locals dynamo's sources name
+        bound = getattr(function, "__self__", None)
+        self.bound = () if bound is None else (bound,)  # a method's self, its first local
+        self.globals = {**_get_closure_vars(), **func.__globals__, "G": func.__globals__}
+
+    def _backend(self, gm: torch.fx.GraphModule, examples: list[torch.Tensor]) -> Any:
+        """Inductor's compile of dynamo's graph, as ``torch.compile(options=...)`` makes it, kept."""
+        graph = torch._TorchCompileInductorWrapper(None, self.options, False)(gm, examples)
+        args = [node.meta["grapharg"] for node in gm.graph.nodes if node.op == "placeholder"]
+        if not _mutates_nothing() or not all(isinstance(x, torch.Tensor) for x in examples):
+            return graph  # dynamo's bytecode replays what the graph does not: called through it
+        outputs = len(gm.graph.output_node().args[0])  # type: ignore[arg-type]
+        self.kept.append(Captured(graph, [arg.source.name for arg in args], list(examples), outputs))
+        return graph
+
+    def __call__(self, *args: Any) -> Any:
+        found = self.calls.get(torch.get_num_threads())
+        if found is None:
+            return self._first(args)
+        inputs, captured, spec = found
+        values = inputs(*self.bound, *args)
+        if not captured.guards.check(*values):
+            names = [f"input {source}" for source in captured.sources]
+            why = captured.guards.check_verbose(*values, tensor_check_names=names)
+            raise RuntimeError(f"compiled graph called on other tensors than it was compiled for: {why}")
+        if not captured.state.check():
+            raise RuntimeError(f"compiled graph called in another global state: {captured.state.reason()}")
+        return tree_unflatten(captured.graph(*values), spec)
+
+    def _first(self, args: tuple) -> Any:
+        """The call through dynamo; where it compiled one graph whose outputs are the result's
+        tensors, the direct calls at this thread count from now on."""
+        self.kept.clear()
+        result = self.compiled(*args)
+        leaves, spec = tree_flatten(result)
+        if len(self.kept) == 1 and all(isinstance(x, torch.Tensor) for x in leaves):
+            captured = self.kept[0]
+            if captured.outputs == len(leaves):  # each tensor of the result a graph output, in order
+                self.calls[torch.get_num_threads()] = (self._reader(captured.sources), captured, spec)
+        self.kept.clear()
+        return result
+
+    def _reader(self, sources: list[str]) -> Any:
+        """A function of the arguments that returns the graph's inputs: dynamo's sources
+        (``L['self'].agent.s``) as Python, each local its parameter."""
+        values = ", ".join(re.sub(r"\bL\['(\w+)'\]", r"\1", source) for source in sources)
+        return eval(f"lambda {', '.join(self.names)}: [{values}]", self.globals)  # noqa: S307
+
+
+def _mutates_nothing() -> bool:
+    """Whether the graph dynamo is compiling leaves every Python object it did not make as it
+    was (no attribute or item stored): a store, dynamo's bytecode makes it after the graph's
+    call, so a direct call would skip it."""
+    try:
+        effects = InstructionTranslator.current_tx().output.side_effects
+        new = (AttributeMutationNew, ValueMutationNew)
+        return not [v for v in effects._get_modified_vars() if not isinstance(v.mutation_type, new)]
+    except Exception:  # dynamo's internals moved: called through dynamo, as before
+        return False
