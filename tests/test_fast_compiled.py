@@ -22,7 +22,7 @@ from test_fast_neural import ELMAN, PLAIN, _cfg, assert_population_equals_alone 
 from selfdev_torch import fast, robustness
 from selfdev_torch import run as run_module
 from selfdev_torch.analysis import Scene
-from selfdev_torch.fast import choice, compiled, dispatch, lanes, observed
+from selfdev_torch.fast import choice, compiled, direct, dispatch, lanes, observed
 from selfdev_torch.fast.dispatch import simulation_for
 from selfdev_torch.fast.neural import FastNeuralSimulation
 from selfdev_torch.fast.threads import ThreadTuner
@@ -322,6 +322,9 @@ def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch, threa
     few steps: both thread counts are compiled in the first step, and the tuner switches between
     them."""
     monkeypatch.setattr(compiled, "_checked", lambda checked: contextlib.nullcontext())
+    monkeypatch.setattr(
+        direct.Direct, "__call__", lambda graph, *args: graph.compiled(*args)
+    )  # every call dynamo's
     monkeypatch.setattr(run_module, "ThreadTuner", EagerTuner)
     cfg, agent, env = _built([*SHORT, "seed=3", f"threads={threads}"], 60, 2, "true")
     simulation = simulation_for(cfg, agent, env)
@@ -338,6 +341,17 @@ def test_nothing_a_guard_checks_changes_during_a_compiled_run(monkeypatch, threa
     finally:
         torch.set_num_threads(1)
     assert simulation.training.checked == set(used) == {1, threads}
+
+
+@pytest.mark.slow
+def test_a_compiled_runs_graphs_are_called_without_dynamo_after_the_first_step():
+    """fast/direct.py: the choice's and the training's graphs are called directly at both thread
+    counts from the second step on (a Python side effect in a graph, replayed by dynamo's
+    bytecode, would keep it on dynamo's slower call)."""
+    cfg, agent, env = _built([*SHORT, "threads=2"], 5, 2, "true")
+    simulation = simulation_for(cfg, agent, env)
+    simulation.run(5, Recorder(2, 5, agent.device, cfg.log.flush_every), progress=False)
+    assert set(simulation.choice.compiled.calls) == set(simulation.training.train.calls) == {1, 2}
 
 
 @pytest.mark.slow

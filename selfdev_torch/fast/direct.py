@@ -24,7 +24,7 @@ from torch._C._dynamo.guards import GlobalStateGuard, TensorGuards
 from torch._dynamo.guards import _get_closure_vars
 from torch._dynamo.side_effects import AttributeMutationNew, ValueMutationNew
 from torch._dynamo.symbolic_convert import InstructionTranslator
-from torch.utils._pytree import tree_flatten, tree_unflatten
+from torch.utils._pytree import TreeSpec, tree_flatten, tree_unflatten
 
 
 class Captured:
@@ -47,7 +47,7 @@ class Direct:
     def __init__(self, function: Any, options: dict[str, Any]) -> None:
         self.function, self.options = function, options
         self.compiled = torch.compile(function, backend=self._backend, fullgraph=True, dynamic=False)
-        self.calls: dict[int, tuple[Any, Captured, Any]] = {}  # thread count -> (inputs, capture, spec)
+        self.calls: dict[int, tuple[Any, Captured, Any]] = {}  # thread count -> (inputs, capture, result)
         self.kept: list[Captured] = []  # the backend's compiles in the present call
         func = getattr(function, "__func__", function)
         code = func.__code__
@@ -78,7 +78,7 @@ class Direct:
             raise RuntimeError(f"compiled graph called on other tensors than it was compiled for: {why}")
         if not captured.state.check():
             raise RuntimeError(f"compiled graph called in another global state: {captured.state.reason()}")
-        return tree_unflatten(captured.graph(*values), spec)
+        return spec(captured.graph(*values))
 
     def _first(self, args: tuple) -> Any:
         """The call through dynamo; where it compiled one graph whose outputs are the result's
@@ -89,7 +89,11 @@ class Direct:
         if len(self.kept) == 1 and all(isinstance(x, torch.Tensor) for x in leaves):
             captured = self.kept[0]
             if captured.outputs == len(leaves):  # each tensor of the result a graph output, in order
-                self.calls[torch.get_num_threads()] = (self._reader(captured.sources), captured, spec)
+                self.calls[torch.get_num_threads()] = (
+                    self._reader(captured.sources),
+                    captured,
+                    _builder(spec),
+                )
         self.kept.clear()
         return result
 
@@ -110,3 +114,34 @@ def _mutates_nothing() -> bool:
         return not [v for v in effects._get_modified_vars() if not isinstance(v.mutation_type, new)]
     except Exception:  # dynamo's internals moved: called through dynamo, as before
         return False
+
+
+def _builder(spec: TreeSpec) -> Any:
+    """A function of the graph's outputs that makes the result ``spec`` describes: its tuples,
+    lists, named tuples and dicts written out as Python (``tree_unflatten`` walks the spec at
+    each call: about a tenth of one agent's compiled step, profiled)."""
+    names: dict[str, Any] = {}
+
+    def code(node: TreeSpec, at: list[int]) -> str:
+        if node.is_leaf():
+            at[0] += 1
+            return f"o[{at[0] - 1}]"
+        parts = [code(child, at) for child in node.children()]
+        if node.type is tuple:
+            return f"({', '.join(parts)},)"
+        if node.type is list:
+            return f"[{', '.join(parts)}]"
+        if node.type is type(None):
+            return "None"
+        if node.type is dict:
+            names[f"K{len(names)}"] = node.context
+            return "{" + ", ".join(f"K{len(names) - 1}[{i}]: {part}" for i, part in enumerate(parts)) + "}"
+        if isinstance(node.context, type) and issubclass(node.context, tuple):  # a named tuple
+            names[f"T{len(names)}"] = node.context
+            return f"T{len(names) - 1}({', '.join(parts)})"
+        raise TypeError(f"no builder for {node.type}")
+
+    try:
+        return eval(f"lambda o: {code(spec, [0])}", names)  # noqa: S307
+    except TypeError:  # another kind of node: pytree's own
+        return lambda outputs: tree_unflatten(outputs, spec)
