@@ -15,7 +15,7 @@ candidate) run eagerly. With Elman or MLP devices every device prediction is mad
 agents axis last, vectorised across agents (:mod:`selfdev_torch.fast.lanes`; the rollout there is
 :meth:`Actuation.anticipate`'s arithmetic); with GRU or LSTM devices it is the agent's code,
 compiled without SIMD (:data:`SCALAR`). Compiled as :mod:`selfdev_torch.fast.compiled`'s
-graphs are (``fullgraph``, shapes fixed, the guards skipped after the first call).
+graphs are (``fullgraph``, shapes fixed, called without dynamo after the first call on CPU).
 """
 
 from __future__ import annotations

@@ -18,6 +18,8 @@ differently from the eager ones (about 1e-7 per operation), so a compiled run is
 eager run bit for bit (tests/test_fast_compiled.py measures how close, and that the
 behaviour is the same). The compiled kernels are kept in inductor's persistent cache
 (:func:`selfdev_torch.fast.support.cache_dir`), so a later process compiles from it in seconds.
+On CPU, after its first call at a thread count, a graph is called without dynamo
+(:mod:`selfdev_torch.fast.direct`).
 """
 
 from __future__ import annotations
