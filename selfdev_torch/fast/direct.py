@@ -31,7 +31,7 @@ class Captured:
     """What the backend kept of one compile: the graph's callable and its inputs' sources."""
 
     def __init__(self, graph: Any, sources: list[str], examples: list[torch.Tensor], outputs: int) -> None:
-        self.graph, self.sources, self.outputs = graph, sources, outputs
+        self.graph, self.sources, self.outputs, self.examples = graph, sources, outputs, examples
         self.guards = TensorGuards(
             *examples,
             dynamic_dims_sizes=[list(t.shape) for t in examples],  # type: ignore[misc]  # each size checked
@@ -87,13 +87,12 @@ class Direct:
         result = self.compiled(*args)
         leaves, spec = tree_flatten(result)
         if len(self.kept) == 1 and all(isinstance(x, torch.Tensor) for x in leaves):
-            captured = self.kept[0]
-            if captured.outputs == len(leaves):  # each tensor of the result a graph output, in order
-                self.calls[torch.get_num_threads()] = (
-                    self._reader(captured.sources),
-                    captured,
-                    _builder(spec),
-                )
+            captured, examples = self.kept[0], self.kept[0].examples
+            reader = self._reader(captured.sources)
+            # each tensor of the result a graph output, in order; the reader finds the inputs dynamo did
+            if captured.outputs == len(leaves) and _finds(reader, (*self.bound, *args), examples):
+                self.calls[torch.get_num_threads()] = (reader, captured, _builder(spec))
+            captured.examples = []  # not kept alive
         self.kept.clear()
         return result
 
@@ -102,6 +101,15 @@ class Direct:
         (``L['self'].agent.s``) as Python, each local its parameter."""
         values = ", ".join(re.sub(r"\bL\['(\w+)'\]", r"\1", source) for source in sources)
         return eval(f"lambda {', '.join(self.names)}: [{values}]", self.globals)  # noqa: S307
+
+
+def _finds(reader: Any, args: tuple, examples: list[torch.Tensor]) -> bool:
+    """Whether ``reader(*args)`` gives the very tensors dynamo handed the graph (``examples``)."""
+    try:
+        values = reader(*args)
+    except Exception:  # a source that is not plain Python here: called through dynamo
+        return False
+    return len(values) == len(examples) and all(v is e for v, e in zip(values, examples, strict=True))
 
 
 def _mutates_nothing() -> bool:
