@@ -18,6 +18,8 @@ differently from the eager ones (about 1e-7 per operation), so a compiled run is
 eager run bit for bit (tests/test_fast_compiled.py measures how close, and that the
 behaviour is the same). The compiled kernels are kept in inductor's persistent cache
 (:func:`selfdev_torch.fast.support.cache_dir`), so a later process compiles from it in seconds.
+On CPU, after its first call at a thread count, a graph is called without dynamo
+(:mod:`selfdev_torch.fast.direct`).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from typing import Any, NamedTuple
 import torch
 from torch._higher_order_ops.scan import scan
 
-from selfdev_torch.fast import adam, lanes, observed
+from selfdev_torch.fast import adam, direct, lanes, observed
 from selfdev_torch.fast.cells import forward
 from selfdev_torch.fast.neural import Pair, _inputs, _targets, clipped, draws, replays
 from selfdev_torch.motivation import Motivation
@@ -72,7 +74,7 @@ def _compile(function: Any, device: torch.device, **options: Any) -> Any:
             setattr(config, key, max(getattr(config, key), RECOMPILE_LIMIT))
     if device.type == "cuda":
         return torch.compile(function, fullgraph=True, dynamic=False, mode="reduce-overhead")
-    return torch.compile(function, fullgraph=True, dynamic=False, options={**CPU_OPTIONS, **options})
+    return direct.Direct(function, {**CPU_OPTIONS, **options})  # called without dynamo after its first call
 
 
 def _checked(checked: set[int]) -> contextlib.AbstractContextManager:
