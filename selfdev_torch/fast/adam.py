@@ -17,14 +17,14 @@ def hyper(p: NeuralPredictor) -> tuple[float, float, float, float, float]:
     return group["lr"], beta1, beta2, group["eps"], group["weight_decay"]
 
 
-def step_sizes(hyper: tuple[float, ...], steps: Tensor, updates: int) -> tuple[Tensor, Tensor]:
-    """Adam's ``−lr / (1 − β1^t)`` and ``√(1 − β2^t)`` of the ``updates`` updates after ``steps``
-    (``_single_tensor_adam``'s, in float64 as Python computes them)."""
+def step_sizes(hyper: tuple[float, ...], steps: int, updates: int) -> list[list[float]]:
+    """Adam's ``−lr / (1 − β1^t)`` and ``√(1 − β2^t)`` of the ``updates`` updates after ``steps``,
+    in Python floats as ``_single_tensor_adam`` computes them. Made before the graph and handed
+    in as a tensor: made in it, inductor inlined the float64 ``pow`` into every weight's loop
+    (libm's ``pow`` per weight, ~7% of the plain 1,024-agent step: docs/speed.md)."""
     lr, beta1, beta2 = hyper[:3]
-    counts = steps.double() + 1 + torch.arange(updates, dtype=torch.float64, device=steps.device)
-    sizes = -(lr / (1 - torch.pow(beta1, counts)))
-    roots = (1 - torch.pow(beta2, counts)) ** 0.5
-    return sizes.float(), roots.float()
+    counts = [float(steps + 1 + u) for u in range(updates)]
+    return [[-(lr / (1 - beta1**t)) for t in counts], [(1 - beta2**t) ** 0.5 for t in counts]]
 
 
 def update_(hyper: tuple[float, ...], args: dict, grads: list[Tensor], size: Tensor, root: Tensor) -> None:

@@ -158,21 +158,22 @@ class CompiledTraining:
         ]
         self.increments = torch.tensor(each)
 
-    def _train(self, devices: list[dict[str, Any]], numbers: Tensor, seen: Any = None) -> tuple:
+    def _train(self, devices: list[dict], numbers: Tensor, factors: Tensor, seen: Any = None) -> tuple:
         """The step's learn of the three devices, made in their tensors: each pair added to the
         statistics and the replay ring, then the updates; returns the statistics after the pairs
         and, with ``seen`` (:func:`observed.observe`'s), the motivation and errors first.
-        ``numbers (3 or 4, 5)``: each device's :func:`_numbers`, then the motivation's cursors."""
+        ``numbers (3 or 4, 5)``: each device's :func:`_numbers`, then the motivation's cursors;
+        ``factors (3, 2, 1 + U)``: each device's :func:`adam.step_sizes` (:meth:`_factors`)."""
         outputs = None
         if seen is not None:
             devices, outputs = observed.observe(self.motivation, devices, numbers[3, :3], seen)  # type: ignore[arg-type]
         replayed, stats = {}, []
         longest = max(self.updates)
         for d, (p, args) in enumerate(zip(self.predictors, devices, strict=True)):
-            count, slot, kept, salt, steps = numbers[d].unbind()
+            count, slot, kept, salt, _ = numbers[d].unbind()
             stats.append(_recorded(p, args, count, slot))
             target = _targets(p, args["value"][1][:, None], stats[-1][1])
-            sizes, roots = adam.step_sizes(self.hyper[d], steps, 1 + self.updates[d])
+            sizes, roots = factors[d, :, : 1 + self.updates[d]]
             weights = dict(zip(p.params, args["params"], strict=True))
             scale = Moments(args["moments"][0], args["moments"][1], args["std"])  # the inputs', before
             x = _inputs(p, args["value"][0][:, None], scale)  # standardised, as the eager forward's
@@ -260,7 +261,8 @@ class CompiledTraining:
             devices[2]["value"] = (devices[2]["value"][0], None)
             seen = ((self.motivation._keys.clone(), self.motivation._history.clone()), predicted)
             numbers[3] = 0  # cursors within any window
-        at_counts(self.counts, lambda: self.train(devices, numbers, seen))
+        factors = torch.ones(len(devices), 2, 1 + max(self.updates), device=device)
+        at_counts(self.counts, lambda: self.train(devices, numbers, factors, seen))
 
     def _count(self) -> None:
         """Adam's step counts advanced by the step's updates of each device, in one op on
@@ -274,6 +276,16 @@ class CompiledTraining:
                 state["step"] = self.steps[i]
         self.steps.add_(self.increments)
 
+    def _factors(self, steps: list[int]) -> Tensor:
+        """Each device's Adam step sizes and roots (:func:`adam.step_sizes`) of its updates after
+        its ``steps``, ``(3, 2, 1 + U)`` (a shorter device's padded, read only to its own)."""
+        longest = 1 + max(self.updates)
+        rows = []
+        for hyper, updates, t in zip(self.hyper, self.updates, steps, strict=True):
+            sizes = adam.step_sizes(hyper, t, 1 + updates)
+            rows.append([row + [row[-1]] * (longest - len(row)) for row in sizes])
+        return torch.tensor(rows, device=self.predictors.m.device)
+
     def __call__(self, pairs: list[Pair], predicted: list[Tensor] | None = None) -> tuple | None:
         """The learn of the step's pairs, one per device (its counts advanced here); with the
         motivation (:attr:`motivation`), the choice's ``predicted`` pairs first (Πmotiv's pair
@@ -284,7 +296,8 @@ class CompiledTraining:
             seen = ((self.motivation._keys, self.motivation._history), predicted)
         numbers = torch.tensor(rows, device=self.predictors.m.device)
         self._count()
-        stats, outputs = self.train(list(map(_device_args, pairs)), numbers, seen)  # in the step's stance
+        factors = self._factors([row[4] for row in rows[:3]])  # the graph called in the step's stance
+        stats, outputs = self.train(list(map(_device_args, pairs)), numbers, factors, seen)
         self.checked.add(torch.get_num_threads())
         if self.unrolled:  # on CUDA: CUDA graphs' outputs are overwritten by the next call
             stats, outputs = torch.utils._pytree.tree_map(torch.clone, (stats, outputs))
