@@ -106,6 +106,17 @@ def _linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     return bias[:, None] + (x[:, :, None] * weight[:, None]).sum(3)
 
 
+def _tanh(x: Tensor) -> Tensor:
+    """``tanh x = 2 / (1 + e^{−2x}) − 1``, within 1.8e-7 of float64's tanh (measured over
+    [−50, 50]; ``torch.tanh`` 3e-8; ``e^{−2x}`` overflows to ``inf`` below −44, giving −1).
+    inductor calls Sleef's ``tanhf`` (u10) per vector, ~27% of the plain 1,024-agent compiled
+    step; this costs 0.4x of it (docs/speed.md). One ``exp`` read once, so that inductor keeps
+    the whole expression, a heavy op, realized where it is reused (its ``should_realize_on_reuse``);
+    the ``|x|``, ``copysign`` form's ``exp`` read twice was realized alone and the rest recomputed
+    in each reader (the choice measured 1.7x slower)."""
+    return 2.0 / (1.0 + torch.exp(-2.0 * x)) - 1.0
+
+
 class Lane:
     """A device of the choice (:class:`selfdev_torch.fast.choice.Tied`) in lanes: its weights and
     statistics as ``(B, ..., L)``, its :meth:`Tied.predict` on ``x (B, N, D_in, L)``."""
@@ -126,7 +137,7 @@ class Lane:
         elif p.standardise:
             x = (x - 0.5) * SQRT_12
         h0 = None if state is None else state if state.dim() == 4 else state[:, None]
-        y, *cache = forward(p, x, h0, w)
+        y, *cache = forward(p, x, h0, w, _tanh)  # the rollout's tanh: the cheaper one
         state = cache[-1] if isinstance(p, Elman) else None  # the new hidden state
         if p.standardise:
             y = y * self.stats["y"][1][:, None] + self.stats["y"][0][:, None]
@@ -179,17 +190,20 @@ def trains(predictors: Any) -> bool:
     return {type(p) for p in predictors} <= {Elman, MLP}
 
 
-def forward(p: Any, x: Tensor, state: Tensor | None, w: dict[str, Tensor]) -> tuple[Tensor, ...]:
+def forward(
+    p: Any, x: Tensor, state: Tensor | None, w: dict[str, Tensor], tanh: Any = torch.tanh
+) -> tuple[Tensor, ...]:
     """:func:`selfdev_torch.fast.cells.forward` in lanes: ``x (B, N, D_in, L)``, the state
-    ``(B, N, H, L)`` (an MLP's ``None``), the weights ``(B, ..., L)``; ``(y, inputs, ...)``."""
+    ``(B, N, H, L)`` (an MLP's ``None``), the weights ``(B, ..., L)``; ``(y, inputs, ...)``.
+    ``tanh``: the choice's is :func:`_tanh`, the training's ``torch.tanh`` (tanh_backward's)."""
     if isinstance(p, Elman):
         assert state is not None
         pre = _linear(x, w["weight_ih"], w["bias_ih"]) + _linear(state, w["weight_hh"], w["bias_hh"])
-        h = torch.tanh(pre)
+        h = tanh(pre)
         return _linear(h, w["weight_out"], w["bias_out"]), x, state, h
     activations = [x]
     for i in range(p.layers):
-        activations.append(torch.tanh(_linear(activations[-1], w[f"weight_{i}"], w[f"bias_{i}"])))
+        activations.append(tanh(_linear(activations[-1], w[f"weight_{i}"], w[f"bias_{i}"])))
     return _linear(activations[-1], w["weight_out"], w["bias_out"]), *activations
 
 
