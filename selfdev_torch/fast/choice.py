@@ -96,6 +96,8 @@ class CompiledChoice:
             generator.grid = generator.grid.to(agent.device)
         # Elman or MLP devices: their predictions with the agents last, vectorised (fast/lanes.py)
         self.packed = lanes.Packed(agent) if lanes.applies(agent) else None
+        if self.packed is not None:
+            lanes.keep_freed_memory()
         self.compiled = _compile(self._choose, agent.device, **({} if self.packed else SCALAR))
         self.checked: set[int] = set()  # the threads of its calls with its guards (compiled._checked, stance)
 

@@ -19,6 +19,7 @@ order of the products' terms, so within float32 rounding of it (tests/test_fast_
 
 from __future__ import annotations
 
+import ctypes
 import math
 from typing import Any
 
@@ -37,6 +38,19 @@ LANES = 16
 def applies(agent: Any) -> bool:
     """Whether the choice's devices and reward have a lanes form: Elman or MLP, eq 11's reward."""
     return trains(agent.predictors) and type(agent.actuation.reward) is Reward
+
+
+def keep_freed_memory() -> None:
+    """glibc's malloc set to keep the memory freed in the process (a no-op without glibc): the
+    compiled choice allocates its ~40 buffers (0.1-1.2 MB at 1,024 agents) at every call, and with
+    glibc's defaults they were mapped, page-faulted in and returned at each step (~28% of the
+    plain 1,024-agent compiled step's perf samples in the kernel's page faults); kept, the step's
+    CPU time measured 0.8-0.9x (docs/speed.md). Buffers of 32 MB or more (the replay batches)
+    are still mapped, as huge pages (selfdev_torch/__init__.py)."""
+    mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
+    if mallopt is not None:
+        mallopt(-3, 32 << 20)  # M_MMAP_THRESHOLD: glibc's largest, buffers below it from the heap
+        mallopt(-1, 2**31 - 1)  # M_TRIM_THRESHOLD: the heap's freed top kept
 
 
 def width(agents: int) -> int:
