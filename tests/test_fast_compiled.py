@@ -209,6 +209,15 @@ def test_the_choice_draws_in_the_graph_are_the_streams_own(make_cfg):
         assert torch.equal(salted.uniform(shape), twin.uniform(shape))
 
 
+def test_the_lanes_tanh_is_tanh_within_float_rounding():
+    """The choice's tanh (``lanes._tanh``, ``2 / (1 + e^{−2x}) − 1``): within 2e-7 of float64's
+    tanh, ±1 where ``e^{−2x}`` overflows or vanishes (not NaN), 0 at 0."""
+    x = torch.cat([torch.linspace(-50.0, 50.0, 200_001), torch.tensor([-1e4, 1e4, 0.0])])
+    y = lanes._tanh(x)
+    assert (y.double() - torch.tanh(x.double())).abs().max() < 2e-7
+    assert y[-3:].tolist() == [-1.0, 1.0, 0.0]
+
+
 @pytest.mark.parametrize("predictor", ["elman", "mlp", pytest.param("gru", marks=pytest.mark.slow)])
 def test_the_compiled_choice_is_the_eager_choice_run_uncompiled(predictor):
     """Random candidates, epsilon's draws and the mirrored warm-up moves (run eagerly) through the
