@@ -255,8 +255,8 @@ def test_compile_auto_compiles_only_runs_long_enough_to_repay_it(make_cfg, value
 
 @pytest.mark.parametrize(("predictor", "kind"), [("elman", "compiled"), ("mlp", "compiled"), ("gru", "fast")])
 def test_compile_auto_compiles_long_populations_only_in_lanes(make_cfg, predictor, kind):
-    """A long population is compiled where its graphs run in lanes (Elman, MLP), the one size
-    measured faster compiled; a GRU population's scalar graphs were not (conf/config.yaml)."""
+    """A long population is compiled where its graphs run in lanes (Elman, MLP), measured faster
+    compiled; a GRU population's scalar graphs were not (conf/config.yaml)."""
     cfg = make_cfg(f"predictor={predictor}", agents=dispatch.POPULATION_FROM, steps=dispatch.POPULATION_STEPS)
     agent, env, _ = build(cfg)
     assert simulation_for(cfg, agent, env).step_kind == kind

@@ -44,7 +44,7 @@ def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
 # in lanes (Elman or MLP devices) of POPULATION_FROM agents or more from POPULATION_STEPS steps on
 # (conf/config.yaml says why)
 COMPILE_FROM_STEPS = 20_000
-POPULATION_FROM, POPULATION_STEPS = 1024, 10_000
+POPULATION_FROM, POPULATION_STEPS = 256, 10_000
 
 
 def compiles(mode: str, steps: int, agent: Agent) -> bool:
