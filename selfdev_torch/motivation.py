@@ -181,19 +181,27 @@ class Motivation:
         uncertainty = error_s if uncertainty is None else uncertainty
         p = predictability(uncertainty, self.error_scale)
         key = transition_key(sm_previous, sensory, self.familiarity_bins)
-        self._keys[:, self._key_cursor] = key
-        self._key_cursor = (self._key_cursor + 1) % self.familiarity_window
+        key_cursor, cursor, filled = self.advance()
+        self._keys[:, key_cursor] = key
         f = familiarity(self._keys, key)
-        partial = self._filled < self.stability_window  # else the whole window, no slice
-        mean = (self._history[:, : self._filled] if partial else self._history).mean(1)
+        partial = filled < self.stability_window  # else the whole window, no slice
+        mean = (self._history[:, :filled] if partial else self._history).mean(1)
         sigma = stability(sensory, mean, self.stability_scale)
-        self._history[:, self._cursor] = sensory
-        self._cursor = (self._cursor + 1) % self.stability_window
-        self._filled += 1
+        self._history[:, cursor] = sensory
         columns = [torch.stack([p, f], dim=-1), sigma]
         for name in self.extra:
             columns.append(self._extra(name, sm_previous, sensory, error_s, spread)[:, None])
         return torch.cat(columns, dim=-1)
+
+    def advance(self) -> list[int]:
+        """The windows' cursors for this step (the familiarity key's slot, the history's slot,
+        the history's filled count), advanced for the next; compile=true's graph takes them
+        as a tensor (fast/observed.py)."""
+        before = [self._key_cursor, self._cursor, self._filled]
+        self._key_cursor = (self._key_cursor + 1) % self.familiarity_window
+        self._cursor = (self._cursor + 1) % self.stability_window
+        self._filled += 1
+        return before
 
     def _extra(self, name: str, sm_previous: Tensor, sensory: Tensor, error_s: Tensor, spread) -> Tensor:
         if name == "novelty":

@@ -176,7 +176,7 @@ def test_the_graphs_motivation_is_the_motivations_update():
     for t in range(12):
         sm, s_next = torch.rand(2, 6, generator=generator), torch.rand(2, 4, generator=generator)
         error = torch.rand(2, generator=generator)
-        at = torch.tensor(observed.cursors(graph))
+        at = torch.tensor(graph.advance())
         made = observed.motivated(graph, (graph._keys, graph._history), sm, s_next, error, at)
         close(eager.update(sm, s_next, error), made, f"step {t}", 1e-6)
         close(eager.state_dict(), graph.state_dict(), f"step {t} state", 0.0)

@@ -5,6 +5,8 @@ Each test compiles a small function (seconds; from the compile cache later).
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from typing import NamedTuple
 
 import pytest
@@ -88,3 +90,25 @@ def test_a_graph_whose_call_stores_on_an_outside_object_goes_on_through_dynamo()
     for _ in range(3):
         graph(torch.ones(2))
     assert holder.calls == 3 and not graph.calls
+
+
+def test_without_dynamos_internals_a_graph_is_called_through_torch_compile(monkeypatch):
+    # a torch that moved an internal the direct call reads: the module still imports, unavailable
+    spec = importlib.util.find_spec(direct.__name__)
+    assert spec is not None and spec.loader is not None
+    moved = importlib.util.module_from_spec(spec)
+    with monkeypatch.context() as patch:
+        patch.setitem(sys.modules, "torch._dynamo.side_effects", None)  # its import an ImportError
+        spec.loader.exec_module(moved)
+    assert moved.AVAILABLE is False and direct.AVAILABLE is True
+    monkeypatch.setattr(direct, "AVAILABLE", False)
+    eager, holder = Holder(), Holder()
+    graph = direct.compiled(holder.step, {"size_asserts": False})
+    assert not isinstance(graph, direct.Direct)
+    for seed in range(2):
+        torch.testing.assert_close(
+            graph(*_args(seed, seed)), eager.step(*_args(seed, seed)), rtol=0.0, atol=1e-6
+        )
+    torch.testing.assert_close(holder.ring, eager.ring, rtol=0.0, atol=0.0)
+    monkeypatch.setattr(direct, "AVAILABLE", True)
+    assert isinstance(direct.compiled(holder.step, {}), direct.Direct)

@@ -72,7 +72,7 @@ def _compile(function: Any, device: torch.device, **options: Any) -> Any:
             setattr(config, key, max(getattr(config, key), RECOMPILE_LIMIT))
     if device.type == "cuda":
         return torch.compile(function, fullgraph=True, dynamic=False, mode="reduce-overhead")
-    return direct.Direct(function, {**CPU_OPTIONS, **options})  # called without dynamo after its first call
+    return direct.compiled(function, {**CPU_OPTIONS, **options})  # without dynamo after its first call
 
 
 def _checked(checked: set[int]) -> contextlib.AbstractContextManager:
@@ -292,7 +292,7 @@ class CompiledTraining:
         without its target): returns ``(Motiv(t+1), ε_s, ε_motiv, ε_m)`` (fast/observed.py)."""
         rows, seen = [_numbers(pair.predictor) for pair in pairs], None
         if self.motivation is not None:
-            rows.append([*observed.cursors(self.motivation), 0, 0])
+            rows.append([*self.motivation.advance(), 0, 0])
             seen = ((self.motivation._keys, self.motivation._history), predicted)
         numbers = torch.tensor(rows, device=self.predictors.m.device)
         self._count()

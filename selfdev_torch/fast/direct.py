@@ -20,11 +20,25 @@ import re
 from typing import Any
 
 import torch
-from torch._C._dynamo.guards import GlobalStateGuard, TensorGuards
-from torch._dynamo.guards import _get_closure_vars
-from torch._dynamo.side_effects import AttributeMutationNew, ValueMutationNew
-from torch._dynamo.symbolic_convert import InstructionTranslator
 from torch.utils._pytree import TreeSpec, tree_flatten, tree_unflatten
+
+try:  # dynamo's internals, which a torch release may move: without them, torch.compile's own call
+    from torch._C._dynamo.guards import GlobalStateGuard, TensorGuards
+    from torch._dynamo.guards import _get_closure_vars
+    from torch._dynamo.side_effects import AttributeMutationNew, ValueMutationNew
+    from torch._dynamo.symbolic_convert import InstructionTranslator
+
+    AVAILABLE = True
+except ImportError:  # pragma: no cover - the torch of the tests has them
+    AVAILABLE = False
+
+
+def compiled(function: Any, options: dict[str, Any]) -> Any:
+    """:class:`Direct` of ``function``; where this torch moved the dynamo internals it needs,
+    ``torch.compile``'s own call (the same graph, a little slower for one agent)."""
+    if not AVAILABLE:
+        return torch.compile(function, fullgraph=True, dynamic=False, options=options)
+    return Direct(function, options)
 
 
 class Captured:

@@ -5,8 +5,9 @@ After the environment's step the agent's Python made the three devices' errors o
 tenth of one agent's compiled step); here they are made in the training graph
 (:class:`selfdev_torch.fast.compiled.CompiledTraining`), before the learn, whose Πmotiv target
 ``Motiv(t+1)`` they give. The motivation's windows are its own tensors, written in place; its
-cursors stay Python ints (its checkpoint's), handed in as a tensor and advanced here as
-:meth:`Motivation.update` advances them. With ``extra`` variables the motivation runs eagerly.
+cursors stay Python ints (its checkpoint's), advanced by :meth:`Motivation.advance`, as
+:meth:`Motivation.update` advances them, and handed in as a tensor. With ``extra`` variables
+the motivation runs eagerly.
 """
 
 from __future__ import annotations
@@ -23,23 +24,12 @@ def applies(motivation: Motivation) -> bool:
     return type(motivation) is Motivation and not motivation.extra
 
 
-def cursors(motivation: Motivation) -> list[int]:
-    """The motivation's key cursor, history cursor and filled count before the step, advanced as
-    :meth:`Motivation.update` advances them."""
-    m = motivation
-    before = [m._key_cursor, m._cursor, m._filled]
-    m._key_cursor = (m._key_cursor + 1) % m.familiarity_window
-    m._cursor = (m._cursor + 1) % m.stability_window
-    m._filled += 1
-    return before
-
-
 def motivated(
     m: Motivation, windows: tuple[Tensor, Tensor], sm: Tensor, s_next: Tensor, error_s: Tensor, at: Tensor
 ) -> Tensor:
     """:meth:`Motivation.update` in the graph: ``Motiv(t+1)`` from ``SM(t)``, ``S(t+1)`` and Πs's
     error (eqs 4-7); ``windows``: the keys ``(A, T_f)`` and history ``(A, T_s, 4)``, written in
-    place; ``at``: :func:`cursors`' three. The history's mean is over its filled slots, the first
+    place; ``at``: :meth:`Motivation.advance`'s three. The history's mean is over its filled slots, the first
     ``filled`` while it fills (a mask, one graph for every count)."""
     keys, history = windows
     key_cursor, cursor, filled = at.unbind()
