@@ -9,6 +9,7 @@ import torch
 
 from selfdev_torch import checks
 from selfdev_torch.predictors.base import Predictor, mean_abs_error
+from selfdev_torch.predictors.nearest import nearest
 from selfdev_torch.rng import AgentRNG
 from selfdev_torch.types import State, Tensor
 
@@ -79,15 +80,15 @@ class Prototype(Predictor):
 
         ``torch.cdist`` then ``topk``, bit for bit: beyond 25 points cdist computes
         ``|x|² − 2x·y + |y|²`` by one matmul, made here with the memory's stored keys
-        ``[y, 1, |y|²]`` rather than building them again at each search.
+        ``[y, 1, |y|²]`` rather than building them again at each search; its square root and
+        ``topk`` are :func:`~selfdev_torch.predictors.nearest.nearest`'s one pass.
         """
+        k = min(self.k, self.count)
         if x.shape[1] <= CDIST_DIRECT and self.count <= CDIST_DIRECT:  # cdist's own direct sums
-            distance = torch.cdist(x, self.inputs[:, : self.count])
-        else:
-            query = torch.cat([x * -2.0, _norm2(x, keepdim=True), _ones(x.shape[:-1], x.device)], dim=-1)
-            squared = torch.bmm(query, self.keys[:, : self.count].mT)  # what matmul calls, fewer ops
-            distance = squared.clamp_min_(0.0).sqrt_()
-        return torch.topk(distance, min(self.k, self.count), dim=-1, largest=False)
+            return torch.topk(torch.cdist(x, self.inputs[:, : self.count]), k, dim=-1, largest=False)
+        query = torch.cat([x * -2.0, _norm2(x, keepdim=True), _ones(x.shape[:-1], x.device)], dim=-1)
+        squared = torch.bmm(query, self.keys[:, : self.count].mT)  # what matmul calls, fewer ops
+        return nearest(squared, k)  # topk of squared.clamp_min_(0).sqrt_(), by the native kernel
 
     def predict(self, x: Tensor, state: State) -> tuple[Tensor, State]:
         if self.count == 0:
