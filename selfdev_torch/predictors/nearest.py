@@ -223,19 +223,33 @@ def _kernel() -> ModuleType | None:
 
         folder = build_dir()
         folder.mkdir(parents=True, exist_ok=True)
-        return load_inline(
-            "selfdev_nearest",
-            SOURCE,
-            functions=["nearest"],
-            extra_cflags=["-O3", "-fopenmp"],  # OpenMP: at::parallel_for is inlined here
-            extra_ldflags=["-fopenmp"],
-            build_directory=str(folder),
-            verbose=False,
-        )
+        path = os.environ.get("PATH", "")
+        try:  # torch runs `ninja` from PATH: the venv's (pip's ninja) first, found unactivated too
+            os.environ["PATH"] = os.pathsep.join(filter(None, [_ninja_dir(), path]))
+            return load_inline(
+                "selfdev_nearest",
+                SOURCE,
+                functions=["nearest"],
+                extra_cflags=["-O3", "-fopenmp"],  # OpenMP: at::parallel_for is inlined here
+                extra_ldflags=["-fopenmp"],
+                build_directory=str(folder),
+                verbose=False,
+            )
+        finally:
+            os.environ["PATH"] = path
     except Exception as error:  # no compiler, no ninja, a failed build: topk serves
         why = (str(error).strip().splitlines() or [type(error).__name__])[0]
         warnings.warn(f"the native prototype search did not build ({why}); using torch.topk", stacklevel=3)
         return None
+
+
+def _ninja_dir() -> str:
+    """The folder of the pip package's ``ninja`` (a dependency), else none ("")."""
+    try:
+        import ninja
+    except ImportError:
+        return ""
+    return str(ninja.BIN_DIR)
 
 
 def build_dir() -> Path:
