@@ -1,21 +1,24 @@
 """The k smallest rooted distances of each row, by a native selection kernel (docs/speed.md).
 
 :func:`nearest` returns what ``torch.topk(squared.clamp_min_(0).sqrt_(), k, largest=False)``
-returns, bit for bit, in one pass per row: the kernel keeps the ``k + 1`` smallest squared
-distances (and their indices) by insertion and roots those only. Where their roots are all
-distinct and the row holds no NaN, the ``k`` smallest rooted distances are unique, so they and
-their order are ``topk``'s (the root is monotone: every other distance roots to at least the
+returns, bit for bit: per row the kernel keeps the ``k + 1`` smallest squared distances (and
+their indices) by insertion, offered only the entries under a bound that a first, vectorised
+pass finds, and roots those only, by torch's own ``sqrt_``. Where their roots are all distinct
+and the row holds no NaN, the ``k`` smallest rooted distances are unique, so they and their
+order are ``topk``'s (the root is monotone: every other distance roots to at least the
 ``(k + 1)``-th). Any other row (equal roots among them, from duplicate prototypes where a head
 stays still or distinct squares sharing one root; a NaN) is rooted in full and done by
 ``torch.topk``, so ties are broken as ``topk`` breaks them. The kernel runs over rows with
-torch's threads (``at::parallel_for``); it is built once per machine, torch and Python into
-``$XDG_CACHE_HOME/selfdev_torch/extensions`` (``~/.cache/...``). Where it cannot be built (no
-compiler) one warning says so and ``torch.topk`` serves; CUDA tensors always take ``topk``.
+torch's threads (``at::parallel_for``); it is built on first use, once per torch install,
+Python and machine, into ``$XDG_CACHE_HOME/selfdev_torch/extensions`` (``~/.cache/...``). Where
+it cannot be built (no compiler) one warning says so and ``torch.topk`` serves; CUDA tensors
+always take ``topk``.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import platform
 import sys
@@ -254,13 +257,9 @@ def _ninja_dir() -> str:
 
 def build_dir() -> Path:
     """Where the kernel is built: ``$XDG_CACHE_HOME/selfdev_torch/extensions`` (``~/.cache/...``),
-    one folder per torch, Python and machine (a build is only valid for the torch it was built
-    against; the flags are portable, so any CPU of the architecture runs it)."""
+    one folder per torch install (a build holds its headers' paths and is valid only for that
+    torch), Python and machine; the flags are portable, so any CPU of the architecture runs it."""
     home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    python = f"py{sys.version_info.major}{sys.version_info.minor}"
-    return (
-        home
-        / "selfdev_torch"
-        / "extensions"
-        / f"nearest-torch{torch.__version__}-{python}-{platform.machine()}"
-    )
+    install = hashlib.sha1(str(Path(torch.__file__).parent).encode()).hexdigest()[:8]
+    name = f"nearest-{torch.__version__}-py{sys.version_info.major}{sys.version_info.minor}"
+    return home / "selfdev_torch" / "extensions" / f"{name}-{platform.machine()}-{install}"
