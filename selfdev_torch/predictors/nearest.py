@@ -37,7 +37,6 @@ SOURCE = r"""
 #include <ATen/Parallel.h>
 #include <algorithm>
 #include <limits>
-#include <type_traits>
 #if defined(__SSE2__)
 #include <immintrin.h>
 #endif
