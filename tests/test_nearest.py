@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -13,7 +15,7 @@ from selfdev_torch.rng import AgentRNG
 
 
 def kernel():
-    built = native._kernel()
+    built = native.build()
     assert built is not None, "the native kernel did not build (a compiler and ninja are needed)"
     return built
 
@@ -165,10 +167,95 @@ def test_cuda_and_other_dtypes_take_topk():
     assert torch.equal(index, before(squared, 3)[1])
 
 
-def test_a_failed_build_warns_once_and_topk_serves(monkeypatch):
+@pytest.fixture
+def empty_cache(tmp_path, monkeypatch):
+    """A cache without the kernel, and the process's look at it forgotten (restored after)."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setattr(native, "_state", {"kernel": None, "look": 0.0, "builder": None})
+    native.build_dir().mkdir(parents=True)
+    return native.build_dir()
+
+
+def test_a_failed_build_warns_once_and_topk_serves(empty_cache, monkeypatch):
     def fail(*args, **kwargs):
         raise OSError("no compiler here\nmore lines")
 
     monkeypatch.setattr("torch.utils.cpp_extension.load_inline", fail)
     with pytest.warns(UserWarning, match=r"^the native prototype search did not build \(no compiler here\)"):
-        assert native._kernel.__wrapped__() is None
+        assert native.build() is None
+    squared = torch.rand(4, 49, 100)
+    assert torch.equal(native.nearest(squared.clone(), 3)[1], before(squared, 3)[1])  # no warning again
+    assert native._state["look"] == math.inf
+
+
+def test_a_search_starts_a_build_in_the_background_and_does_not_wait(empty_cache, monkeypatch):
+    started = []
+
+    class Builder:  # what the run would start: a process building the kernel
+        def __init__(self, command, **kwargs):
+            started.append(command)
+            assert kwargs["start_new_session"]
+
+    monkeypatch.setattr(native.subprocess, "Popen", Builder)
+    small, large = torch.rand(1, 49, 100), torch.rand(2, 49, native.NATIVE_FROM // 98 + 1)
+    native.nearest(small.clone(), 3)
+    assert not started  # below NATIVE_FROM the kernel is not wanted
+    values, index = native.nearest(large.clone(), 3)
+    assert torch.equal(index, before(large, 3)[1]) and torch.equal(values, before(large, 3)[0])
+    assert len(started) == 1 and "build()" in started[0][-1]
+    native.nearest(large.clone(), 3)
+    assert len(started) == 1  # not looked for again before LOOK_EVERY seconds
+
+
+def test_a_build_at_work_is_not_waited_for_and_its_kernel_is_taken_once_built(monkeypatch):
+    built = kernel()  # in the real cache (built once)
+    monkeypatch.setattr(native, "_state", {"kernel": None, "look": 0.0, "builder": None})
+    squared = torch.rand(2, 49, native.NATIVE_FROM // 98 + 1)
+    with native._lock(native.build_dir(), wait=True):  # as while another process builds
+        values, index = native.nearest(squared.clone(), 3)
+        assert native._state["kernel"] is None and native._state["builder"] is None
+    assert torch.equal(index, before(squared, 3)[1]) and torch.equal(values, before(squared, 3)[0])
+    native._state["look"] = 0.0  # LOOK_EVERY seconds later
+    values, index = native.nearest(squared.clone(), 3)
+    assert native._state["kernel"] is not None and native._state["kernel"].nearest is built.nearest
+    assert torch.equal(index, before(squared, 3)[1]) and torch.equal(values, before(squared, 3)[0])
+
+
+def test_a_killed_build_blocks_no_later_one(empty_cache):
+    """A builder killed halfway lets go of its flock, and load_inline's lock file it left is removed."""
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD.format(folder=str(empty_cache))], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        with native._lock(empty_cache, wait=False) as held:
+            assert not held  # the build at work
+    finally:
+        holder.kill()
+        holder.communicate()
+    assert (empty_cache / "lock").exists()
+    with native._lock(empty_cache, wait=False) as held:
+        assert held and not (empty_cache / "lock").exists()
+
+
+HOLD = """
+import fcntl, pathlib, time
+folder = pathlib.Path({folder!r})
+handle = open(folder / "selfdev.lock", "w")
+fcntl.flock(handle, fcntl.LOCK_EX)
+(folder / "lock").write_text("")  # load_inline's, as a build makes it
+print("held", flush=True)
+time.sleep(60)
+"""
+
+
+@pytest.mark.slow
+def test_a_real_build_in_the_background_serves_the_searches_once_done(empty_cache):
+    squared = torch.rand(4, 49, 300)
+    native.nearest(squared.clone(), 3)
+    builder = native._state["builder"]
+    assert builder is not None and builder.wait(timeout=600) == 0, (empty_cache / "build.log").read_text()
+    native._state["look"] = 0.0
+    values, index = native.nearest(squared.clone(), 3)
+    assert native._state["kernel"] is not None
+    assert torch.equal(index, before(squared, 3)[1]) and torch.equal(values, before(squared, 3)[0])

@@ -9,20 +9,30 @@ order are ``topk``'s (the root is monotone: every other distance roots to at lea
 ``(k + 1)``-th). Any other row (equal roots among them, from duplicate prototypes where a head
 stays still or distinct squares sharing one root; a NaN) is rooted in full and done by
 ``torch.topk``, so ties are broken as ``topk`` breaks them. The kernel runs over rows with
-torch's threads (``at::parallel_for``); it is built on first use, once per torch install,
-Python and machine, into ``$XDG_CACHE_HOME/selfdev_torch/extensions`` (``~/.cache/...``). Where
-it cannot be built (no compiler) one warning says so and ``torch.topk`` serves; CUDA tensors
-always take ``topk``.
+torch's threads (``at::parallel_for``).
+
+It is built once per torch install, Python, machine and source, into
+``$XDG_CACHE_HOME/selfdev_torch/extensions`` (``~/.cache/...``), by a process of its own
+(:func:`build`) that the first search of at least
+:data:`NATIVE_FROM` distances starts: a build takes 30-60 s, and no run waits for it (until it
+ends, ``topk`` serves, with the same results); the build folder's lock is an ``flock``, which
+the system releases when its holder dies, so a build killed halfway leaves nothing that blocks
+the next. Where it cannot be built (no compiler) one warning says so and ``torch.topk`` serves;
+CUDA tensors, other dtypes and small searches always take ``topk``.
 """
 
 from __future__ import annotations
 
-import functools
+import contextlib
 import hashlib
+import importlib.util
 import os
 import platform
+import subprocess
 import sys
+import time
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
 
@@ -30,7 +40,18 @@ import torch
 
 from selfdev_torch.types import Tensor
 
+try:  # the build folder's lock
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: topk serves
+    fcntl = None  # type: ignore[assignment]
+
 MOST = 8  # the kernel's largest k (its k + 1 smallest live in registers); beyond, topk
+# the fewest distances a search hands the kernel: below, a run never loads it (one agent's first
+# 167 steps; one row of its learns): topk of (1, 49, 200) took 33 us, the kernel 16; of
+# (1, 49, 50) 15 and 14; of (1, 1, 200) 7.2 and 7.4 (one thread, 2026-12-22, docs/speed.md)
+NATIVE_FROM = 8192
+LOOK_EVERY = 5.0  # seconds between two looks for the end of a build in the background
+NAME = "selfdev_nearest"
 
 SOURCE = r"""
 #include <torch/extension.h>
@@ -204,7 +225,8 @@ std::tuple<at::Tensor, at::Tensor, int64_t> nearest(const at::Tensor& squared, i
 def nearest(squared: Tensor, k: int) -> tuple[Tensor, Tensor]:
     """``torch.topk(squared.clamp_min_(0).sqrt_(), k, dim=-1, largest=False)`` of squared distances
     ``(..., n)`` (``k <= n``), bit for bit: the native kernel where it serves, else that."""
-    kernel = _kernel() if _native(squared, k) else None
+    large = squared.numel() >= NATIVE_FROM and fcntl is not None
+    kernel = _loaded() if large and _native(squared, k) else None
     if kernel is None:
         return tuple(torch.topk(squared.clamp_min_(0.0).sqrt_(), k, dim=-1, largest=False))  # type: ignore[return-value]
     values, index, _ = kernel.nearest(squared, k)
@@ -217,32 +239,108 @@ def _native(squared: Tensor, k: int) -> bool:
     return squared.device.type == "cpu" and squared.dtype in (torch.float32, torch.float64) and laid_out
 
 
-@functools.cache
-def _kernel() -> ModuleType | None:
-    """The built kernel, or None (with one warning) where it cannot be built."""
-    try:
-        from torch.utils.cpp_extension import load_inline
+_state: dict = {"kernel": None, "look": 0.0, "builder": None}  # the process's kernel, its next look
 
-        folder = build_dir()
-        folder.mkdir(parents=True, exist_ok=True)
-        path = os.environ.get("PATH", "")
-        try:  # torch runs `ninja` from PATH: the venv's (pip's ninja) first, found unactivated too
-            os.environ["PATH"] = os.pathsep.join(filter(None, [_ninja_dir(), path]))
-            return load_inline(
-                "selfdev_nearest",
-                SOURCE,
-                functions=["nearest"],
-                extra_cflags=["-O3", "-fopenmp"],  # OpenMP: at::parallel_for is inlined here
-                extra_ldflags=["-fopenmp"],
-                build_directory=str(folder),
-                verbose=False,
+
+def _loaded() -> ModuleType | None:
+    """The kernel where it is built, else None: a build started in the background (module doc),
+    looked for again :data:`LOOK_EVERY` seconds later."""
+    if _state["kernel"] is None and time.monotonic() >= _state["look"]:
+        _state["look"] = time.monotonic() + LOOK_EVERY
+        _state["kernel"] = _look()
+    return _state["kernel"]
+
+
+def _look() -> ModuleType | None:
+    """The built kernel, imported; else None, a builder started where none is at work, or where
+    the build failed one warning (and no more looks)."""
+    folder = build_dir()
+    with _lock(folder, wait=False) as held:
+        failed = folder / "failed"
+        if held and failed.exists():
+            why = failed.read_text().strip() or "no reason recorded"
+            warnings.warn(
+                f"the native prototype search did not build ({why}); using torch.topk "
+                f"(remove {folder} to build it again)",
+                stacklevel=4,
             )
-        finally:
-            os.environ["PATH"] = path
-    except Exception as error:  # no compiler, no ninja, a failed build: topk serves
-        why = (str(error).strip().splitlines() or [type(error).__name__])[0]
-        warnings.warn(f"the native prototype search did not build ({why}); using torch.topk", stacklevel=3)
+            _state["look"] = float("inf")
+        elif held and (folder / f"{NAME}.so").exists():
+            return _import(folder)
+        elif held:  # not built: a process of its own builds it, after this lock is let go
+            command = [sys.executable, "-c", f"import {__name__} as n; n.build()"]
+            with open(folder / "build.log", "wb") as log:
+                _state["builder"] = subprocess.Popen(
+                    command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+                )
+    return None
+
+
+def build() -> ModuleType | None:
+    """Builds the kernel here, waiting for a build at work elsewhere (the builder's work; the
+    tests call it); returns it, or None where it cannot be built (the reason kept in the folder)."""
+    folder = build_dir()
+    with _lock(folder, wait=True):
+        if not (folder / f"{NAME}.so").exists() and not (folder / "failed").exists():
+            try:
+                _compile(folder)
+            except Exception as error:  # no compiler, no ninja, a failed build: topk serves
+                why = (str(error).strip().splitlines() or [type(error).__name__])[0]
+                (folder / "failed").write_text(why + "\n")
+    _state["look"] = 0.0
+    return _loaded()
+
+
+def _compile(folder: Path) -> None:
+    """``load_inline``'s build of :data:`SOURCE` in ``folder``, with pip's ``ninja``."""
+    from torch.utils.cpp_extension import load_inline
+
+    path = os.environ.get("PATH", "")
+    try:  # torch runs `ninja` from PATH: the venv's (pip's ninja) first, found unactivated too
+        os.environ["PATH"] = os.pathsep.join(filter(None, [_ninja_dir(), path]))
+        load_inline(
+            NAME,
+            SOURCE,
+            functions=["nearest"],
+            extra_cflags=["-O3", "-fopenmp"],  # OpenMP: at::parallel_for is inlined here
+            extra_ldflags=["-fopenmp"],
+            build_directory=str(folder),
+            verbose=False,
+        )
+    finally:
+        os.environ["PATH"] = path
+
+
+def _import(folder: Path) -> ModuleType | None:
+    """The built module, imported from its file (what ``load_inline`` does once its ``ninja``
+    finds it built, without running ``ninja``); None, with one warning, where that fails."""
+    try:
+        spec = importlib.util.spec_from_file_location(NAME, folder / f"{NAME}.so")
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+    except Exception as error:
+        warnings.warn(f"the native prototype search did not load ({error}); using torch.topk", stacklevel=5)
+        _state["look"] = float("inf")
         return None
+
+
+@contextlib.contextmanager
+def _lock(folder: Path, wait: bool) -> Iterator[bool]:
+    """The build folder's own lock (``flock``: let go by the system when its holder dies), and
+    whether it was taken. Its holder removes ``load_inline``'s lock file, stale where it is found:
+    every build runs under this lock, and a killed build leaves that file, on which later
+    ``load_inline`` calls would wait for ever."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / "selfdev.lock", "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        (folder / "lock").unlink(missing_ok=True)
+        yield True
 
 
 def _ninja_dir() -> str:
@@ -257,8 +355,11 @@ def _ninja_dir() -> str:
 def build_dir() -> Path:
     """Where the kernel is built: ``$XDG_CACHE_HOME/selfdev_torch/extensions`` (``~/.cache/...``),
     one folder per torch install (a build holds its headers' paths and is valid only for that
-    torch), Python and machine; the flags are portable, so any CPU of the architecture runs it."""
+    torch), Python, machine and :data:`SOURCE` (a changed kernel builds anew: its ``.so`` is
+    imported without ``ninja``'s check); the flags are portable, so any CPU of the architecture
+    runs it."""
     home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     install = hashlib.sha1(str(Path(torch.__file__).parent).encode()).hexdigest()[:8]
+    source = hashlib.sha1(SOURCE.encode()).hexdigest()[:8]
     name = f"nearest-{torch.__version__}-py{sys.version_info.major}{sys.version_info.minor}"
-    return home / "selfdev_torch" / "extensions" / f"{name}-{platform.machine()}-{install}"
+    return home / "selfdev_torch" / "extensions" / f"{name}-{platform.machine()}-{install}-{source}"
