@@ -392,7 +392,10 @@ def clip_to_reach(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, 
     clipped candidate equals an earlier one (every command pushing into a limit becomes the
     same move, the one that stops at it)."""
     clipped = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
-    same = (clipped[:, :, None, :] == clipped[:, None, :, :]).all(-1)  # (A, N, N)
+    # each axis compared on its own contiguous (A, N) copy: compiled, the (A, N, N, 2) comparison
+    # read its pairs strided and cost 2.3 ms at 1,024 agents, this 1.0 ms (docs/speed.md)
+    pan, tilt = clipped.movedim(-1, 0).contiguous()
+    same = (pan[:, :, None] == pan[:, None, :]) & (tilt[:, :, None] == tilt[:, None, :])  # (A, N, N)
     return clipped, (same & earlier_mask(clipped.shape[1], clipped.device)).any(-1)
 
 

@@ -348,6 +348,19 @@ def test_clipping_to_the_reach_collapses_pushes_into_one_candidate():
     assert copies.sum() == 3 and len(torch.unique(clipped[0][~copies[0]], dim=0)) == 6
 
 
+def test_copies_are_the_clipped_candidates_equal_on_both_axes_to_an_earlier_one():
+    from selfdev_torch.actuation import clip_to_reach
+
+    grid = GridCandidates(25).generate(40, rng_for(40))
+    low = torch.rand(40, 2, generator=torch.Generator().manual_seed(0))
+    clipped, copies = clip_to_reach(grid, low, low + 0.3)
+    expected = [
+        [any(torch.equal(clipped[a, i], clipped[a, j]) for j in range(i)) for i in range(25)]
+        for a in range(40)
+    ]
+    assert copies.tolist() == expected and 0 < copies.sum() < copies.numel()
+
+
 def test_spreading_over_the_reach_squeezes_the_grid_into_the_moves_left():
     from selfdev_torch.actuation import spread_over_reach
 
