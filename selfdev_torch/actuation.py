@@ -392,9 +392,9 @@ def clip_to_reach(commands: Tensor, low: Tensor, high: Tensor) -> tuple[Tensor, 
     clipped candidate equals an earlier one (every command pushing into a limit becomes the
     same move, the one that stops at it)."""
     clipped = torch.minimum(torch.maximum(commands, low[:, None]), high[:, None])
-    # each axis compared on its own contiguous (A, N) copy: compiled, the (A, N, N, 2) comparison
-    # read its pairs strided and cost 2.3 ms at 1,024 agents, this 1.0 ms (docs/speed.md)
-    pan, tilt = clipped.movedim(-1, 0).contiguous()
+    # the axes compared one by one, not by .all(-1) over an (A, N, N, 2) comparison: at 1,024
+    # agents 1.0 against 2.3 ms compiled, 2.7 against 7.5 ms eager (one agent: 38 against 34 us)
+    pan, tilt = clipped.unbind(-1)
     same = (pan[:, :, None] == pan[:, None, :]) & (tilt[:, :, None] == tilt[:, None, :])  # (A, N, N)
     return clipped, (same & earlier_mask(clipped.shape[1], clipped.device)).any(-1)
 
