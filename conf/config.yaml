@@ -21,8 +21,8 @@ device: cpu          # cpu, cuda or cuda:<index>
 compile: auto        # auto/true: the fast step where the run's parts allow it (selfdev_torch/fast; else the
                      # run is eager and metrics.json's `step` says why); false: the eager step, the reference.
                      # true also compiles the neural step (torch.compile; README "Speed"). auto compiles it
-                     # for one agent and 20,000 steps or more, and for 256 Elman or MLP agents or more and
-                     # 10,000 steps or more (fast/dispatch.py). Measured (Elman, N=25, T=5, one agent, load
+                     # for one agent and 20,000 steps or more, and for 256 Elman or MLP agents or more (64
+                     # with the default training's replay updates) and 10,000 steps or more (fast/dispatch.py). Measured (Elman, N=25, T=5, one agent, load
                      # about 1.3, scripts/benchmark.py, 300 steps), with the choice and the learn's
                      # bookkeeping in the graphs: default training 495 against 144 steps/s uncompiled (4.9 ms
                      # a step saved), compiling 70 s with an empty cache (14,000 steps repay it), 5.4 s from
@@ -38,7 +38,8 @@ compile: auto        # auto/true: the fast step where the run's parts allow it (
                      # one core taken by another job, load 2, 60 steps): compiled 46,392 against 10,235
                      # plain (20 ms a step saved), 3,437 against 1,952 default (57 ms); compiling with an
                      # empty cache 183 s and 395 s, repaid within 9,400 and 6,900 steps. 64 agents: 29,421
-                     # against 8,609 plain, 189 s to compile: 36,000 steps to repay, so not compiled.
+                     # against 8,609 plain, 189 s to compile: 36,000 steps to repay, so not compiled; 4,365
+                     # against 1,697 default (23 ms), 180 s to compile (2026-12-22, load 0.2-1): 7,800 steps.
                      # GRU or LSTM populations have no lanes, and
                      # their scalar choice graph (as the Elman's before lanes: 583 against 273 ms a step
                      # uncompiled at 1,024 agents, docs/speed.md) is slower compiled. Those stay on the exact uncompiled fast step, bit for bit the eager one

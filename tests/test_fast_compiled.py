@@ -240,13 +240,19 @@ def test_the_compiled_choice_is_the_eager_choice_run_uncompiled(predictor):
         ("auto", 100, 1, "fast"),
         ("auto", LONG, 1, "compiled"),
         ("auto", LONG, 2, "fast"),
-        ("auto", dispatch.POPULATION_STEPS - 1, dispatch.POPULATION_FROM, "fast"),
-        ("auto", dispatch.POPULATION_STEPS, dispatch.POPULATION_FROM, "compiled"),
-        ("auto", dispatch.POPULATION_STEPS, dispatch.POPULATION_FROM - 1, "fast"),
+        ("auto", dispatch.POPULATION_STEPS - 1, dispatch.REPLAY_FROM, "fast"),
+        ("auto", dispatch.POPULATION_STEPS, dispatch.REPLAY_FROM, "compiled"),
+        ("auto", dispatch.POPULATION_STEPS, dispatch.REPLAY_FROM - 1, "fast"),
+        ("auto plain", dispatch.POPULATION_STEPS - 1, dispatch.POPULATION_FROM, "fast"),
+        ("auto plain", dispatch.POPULATION_STEPS, dispatch.POPULATION_FROM, "compiled"),
+        ("auto plain", dispatch.POPULATION_STEPS, dispatch.POPULATION_FROM - 1, "fast"),
     ],
 )
 def test_compile_auto_compiles_only_runs_long_enough_to_repay_it(make_cfg, value, steps, agents, kind):
-    cfg = make_cfg(*ELMAN, agents=agents, steps=steps)
+    """The default training (replay updates) from REPLAY_FROM agents, the plain one from
+    POPULATION_FROM: a cold compile repaid within 10,000 steps (conf/config.yaml)."""
+    value, *plain = value.split()
+    cfg = make_cfg(*ELMAN, *(PLAIN if plain else []), agents=agents, steps=steps)
     cfg.compile = value
     agent, env, _ = build(cfg)
     simulation = simulation_for(cfg, agent, env)

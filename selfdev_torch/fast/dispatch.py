@@ -41,25 +41,28 @@ def simulation_for(cfg: DictConfig, agent: Agent, env: Environment) -> Any:
 
 
 # compile=auto compiles the neural step of one agent from this many steps on, and of a population
-# in lanes (Elman or MLP devices) of POPULATION_FROM agents or more from POPULATION_STEPS steps on
-# (conf/config.yaml says why)
+# in lanes (Elman or MLP devices) of POPULATION_FROM agents or more (REPLAY_FROM where every
+# device makes replay updates, as the default training does: its compiled step saves more a
+# step) from POPULATION_STEPS steps on (conf/config.yaml says why)
 COMPILE_FROM_STEPS = 20_000
-POPULATION_FROM, POPULATION_STEPS = 256, 10_000
+POPULATION_FROM, REPLAY_FROM, POPULATION_STEPS = 256, 64, 10_000
 
 
 def compiles(mode: str, steps: int, agent: Agent) -> bool:
     """Whether the neural fast step runs compiled: ``compile=true``, or ``auto`` on a run long
     enough to repay compiling with an empty cache: one agent (:data:`COMPILE_FROM_STEPS`), or a
-    population of :data:`POPULATION_FROM` agents or more whose graphs run in lanes
-    (:data:`POPULATION_STEPS`). Between them, and for GRU or LSTM populations, the compiled step
-    was not measured faster."""
+    population of :data:`POPULATION_FROM` agents or more whose graphs run in lanes, or
+    :data:`REPLAY_FROM` with replay updates in every device (:data:`POPULATION_STEPS`). Between
+    them, and for GRU or LSTM populations, the compiled step was not measured faster."""
     if mode != "auto":
         return mode == "true"
     if agent.agents == 1:
         return steps >= COMPILE_FROM_STEPS
     from selfdev_torch.fast import lanes
+    from selfdev_torch.fast.neural import replays
 
-    return agent.agents >= POPULATION_FROM and steps >= POPULATION_STEPS and lanes.applies(agent)
+    smallest = REPLAY_FROM if all(replays(p) for p in agent.predictors) else POPULATION_FROM
+    return agent.agents >= smallest and steps >= POPULATION_STEPS and lanes.applies(agent)
 
 
 def agent_steps_per_s(agents: int, steps: int, seconds: float, first_step_s: float | None) -> float:
