@@ -259,3 +259,15 @@ def test_a_real_build_in_the_background_serves_the_searches_once_done(empty_cach
     values, index = native.nearest(squared.clone(), 3)
     assert native._state["kernel"] is not None
     assert torch.equal(index, before(squared, 3)[1]) and torch.equal(values, before(squared, 3)[0])
+
+
+def test_a_cache_that_cannot_be_written_warns_once_and_topk_serves(tmp_path, monkeypatch):
+    blocked = tmp_path / "file"
+    blocked.write_text("")  # the cache's parent a file: no folder can be made there
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocked))
+    monkeypatch.setattr(native, "_state", {"kernel": None, "look": 0.0, "builder": None})
+    squared = torch.rand(2, 49, native.NATIVE_FROM // 98 + 1)
+    with pytest.warns(UserWarning, match=r"^the native prototype search is not built"):
+        values, index = native.nearest(squared.clone(), 3)
+    assert torch.equal(index, before(squared, 3)[1]) and torch.equal(values, before(squared, 3)[0])
+    assert native._state["look"] == math.inf

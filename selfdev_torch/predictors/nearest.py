@@ -247,7 +247,13 @@ def _loaded() -> ModuleType | None:
     looked for again :data:`LOOK_EVERY` seconds later."""
     if _state["kernel"] is None and time.monotonic() >= _state["look"]:
         _state["look"] = time.monotonic() + LOOK_EVERY
-        _state["kernel"] = _look()
+        try:
+            _state["kernel"] = _look()
+        except OSError as error:  # a cache that cannot be written, no process to start: topk serves
+            warnings.warn(
+                f"the native prototype search is not built ({error}); using torch.topk", stacklevel=3
+            )
+            _state["look"] = float("inf")
     return _state["kernel"]
 
 
